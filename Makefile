@@ -1,0 +1,39 @@
+# Set-up is part of every target: a fresh clone needs only `make run` or `make test`.
+# torch is pinned to the CPU build in constraints.txt; a GPU user installs the torch build they
+# want into .venv first and runs with CONSTRAINTS= (empty) so pip keeps it.
+PYTHON ?= python3
+VENV ?= .venv
+CONSTRAINTS ?= constraints.txt
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.cartdock-installed
+CONSTRAINT_FLAG := $(if $(CONSTRAINTS),-c $(CONSTRAINTS),)
+OUT ?= results/paper
+
+.PHONY: setup run test test-slow lint bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet $(CONSTRAINT_FLAG) -e ".[dev]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/cartdock demo --out results/demo
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/pytest -n 2 -q
+
+test-slow: $(STAMP)
+	$(BIN)/pytest -n 2 -q -m slow
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy dock_env localizers controllers experiments
+
+bench: $(STAMP)
+	$(BIN)/cartdock bench --out results/bench
+
+clean:
+	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

@@ -1,0 +1,20 @@
+"""CartDock: a pymunk docking simulator and the Gymnasium env ``CartDock-v0``.
+
+``import dock_env`` registers the env, so ``gym.make("CartDock-v0")`` works afterwards;
+``gym.make("dock_env:CartDock-v0")`` imports and registers in one go.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from dock_env.geometry import IDENTITY, Pose2D, compose, inverse, relative, wrap_angle
+from dock_env.localization import CartEstimate, Localizer, OracleLocalizer
+from dock_env.scenarios import PAPER_SCENARIOS, PAPER_START_OFFSETS, SCENARIOS
+from dock_env.specs import CartSpec, LidarSpec, RobotSpec, TaskSpec
+
+ENV_ID = "CartDock-v0"
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="dock_env.env:CartDockEnv")
+
+__all__ = ["ENV_ID", "IDENTITY", "PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS", "CartEstimate",
+           "CartSpec", "LidarSpec", "Localizer", "OracleLocalizer", "Pose2D", "RobotSpec", "TaskSpec",
+           "compose", "inverse", "relative", "wrap_angle"]

@@ -1,0 +1,359 @@
+"""CartDock-v0: dock a differential-drive robot under a passive cart from 2D lidar scans.
+
+## Description
+The robot starts ``TaskSpec.start_distance`` (1.36 m) in front of the mouth of a cart with two
+L-shaped rails (paper Fig. 3) and must stop at the stop point S, 0.70 m before the pin, within
++-35 mm and +-4 deg, without touching anything (paper V-A). Walls, pallets and a second
+identical cart surround it depending on the scenario (`dock_env.scenarios`). Each step is one
+lidar scan (10 Hz); the pymunk world runs ``physics_substeps`` sub-steps per step.
+
+Frames: world = frame C of the target cart (pin at the origin, x into the cart); R = robot
+(x forward, y left); S = C shifted by -stop_distance along x.
+
+## Action space
+``Box(-1, 1, (2,), float32)``: (v, omega) as fractions of ``RobotSpec.v_max`` and
+``omega_max``. Out-of-range actions are clipped; NaN, inf or a wrong shape raise ValueError.
+
+## Observation space (``observation=``)
+``"estimate"`` (default), ``Box((7,), float32)``:
+
+| index | field          | unit  | meaning                                                      |
+|-------|----------------|-------|--------------------------------------------------------------|
+| 0     | est_valid      | 0/1   | 1 if the localizer returned an estimate this step            |
+| 1     | cart_x         | m     | x of frame C in frame R (0 when est_valid = 0)               |
+| 2     | cart_y         | m     | y of frame C in frame R                                      |
+| 3     | cart_cos_yaw   |       | cos of the yaw of C in R (0 when est_valid = 0)              |
+| 4     | cart_sin_yaw   |       | sin of the yaw of C in R                                     |
+| 5     | odom_v         | m/s   | measured forward speed over the last step (noisy odometry)   |
+| 6     | odom_omega     | rad/s | measured yaw rate over the last step                         |
+
+``"scan"``, ``Box(0, range_max, (n_units * n_beams,), float32)``: the ranges of every lidar
+beam, unit after unit; no return (out of range, dropout, self-occlusion) reads ``range_max``.
+
+``"goal"``, ``Dict(observation, achieved_goal, desired_goal)`` for HER: ``observation`` is the
+estimate vector above; ``achieved_goal`` = (x, y, cos yaw, sin yaw) of the TRUE robot pose in
+S (privileged, as in Gymnasium-Robotics' Fetch tasks); ``desired_goal`` = (0, 0, 1, 0).
+
+## Rewards
+Let d = |(x, y)| + yaw_weight |yaw| be the distance of the true pose of R in S.
+Dense (``"estimate"``, ``"scan"``): ``progress_weight * (d_prev - d) - time_penalty`` per step,
+``+ success_bonus`` on success, ``- collision_penalty`` on a collision, ``- failure_penalty`` on a
+stop outside tolerance or leaving the area. Goal mode: ``compute_reward`` =
+``-d * control_dt + success_bonus * [within tolerance] - collision_penalty * [collision]``,
+vectorised, and exactly the step reward. ``info["reward_terms"]`` itemises every step's reward.
+
+## Episode end
+Terminated on: success (commanded and measured speed below ``stop_speed``/``stop_omega``, pose
+in S within tolerance); a collision with any solid; a stop outside tolerance (the paper's
+"misrecognition" failure); leaving ``area_radius`` around S. Truncated after ``max_steps``.
+
+## Info
+``truth`` (Pose2D of R in S), ``truth_cart`` (true Pose2D of C in R), ``estimate``
+(CartEstimate | None), ``errors`` (x, y, yaw in S, m and rad), ``phase`` ("approach" until the
+robot's front passes the mouth, then "entering", finally "docked" or "failed"), ``is_success``,
+``collision``, ``reward_terms``, ``loc_ms`` (localizer wall time, ms).
+
+## Arguments
+``gym.make("CartDock-v0", scenario="SC", localizer="oracle", observation="estimate",
+render_mode=None, cart=CartSpec(), robot=RobotSpec(), lidar=LidarSpec(), task=TaskSpec(),
+reward=RewardSpec(), scenario_params=None)``. ``localizer`` is "gr", "cl", "oracle", an object
+with ``estimate(points)``, or None. ``reset(options={"start_offset": (y, yaw)})`` fixes the start.
+
+## Version history
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from dock_env.geometry import IDENTITY, Pose2D, compose, inverse, relative
+from dock_env.lidar import LidarArray, LidarScan
+from dock_env.localization import CartEstimate, resolve_localizer
+from dock_env.render import SceneView, heading_label, robot_outline
+from dock_env.robot import Odometry
+from dock_env.scenarios import build_scene
+from dock_env.scene import outline_segments
+from dock_env.specs import CartSpec, LidarSpec, RobotSpec, TaskSpec, _check_finite, _non_negative
+from dock_env.world import DockWorld
+
+OBSERVATION_MODES = ("estimate", "scan", "goal")
+ESTIMATE_FIELDS = ("est_valid", "cart_x", "cart_y", "cart_cos_yaw", "cart_sin_yaw", "odom_v",
+                   "odom_omega")
+_POSITION_BOUND = 20.0
+
+
+@dataclass(frozen=True)
+class RewardSpec:
+    progress_weight: float = 10.0  # per metre of progress toward S
+    yaw_weight: float = 0.5  # metres per radian in the distance d
+    time_penalty: float = 0.01
+    success_bonus: float = 10.0
+    collision_penalty: float = 20.0
+    failure_penalty: float = 5.0
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _non_negative(self, *(f.name for f in fields(self)))
+
+
+def goal_distance(achieved: np.ndarray, desired: np.ndarray, yaw_weight: float):
+    """(d, (dx, dy), dyaw) between (x, y, cos, sin) goals over leading axes, with
+    d = |(dx, dy)| + yaw_weight |dyaw|."""
+    delta = achieved[..., :2] - desired[..., :2]
+    dyaw = np.arctan2(achieved[..., 3] * desired[..., 2] - achieved[..., 2] * desired[..., 3],
+                      achieved[..., 2] * desired[..., 2] + achieved[..., 3] * desired[..., 3])
+    return np.hypot(delta[..., 0], delta[..., 1]) + yaw_weight * np.abs(dyaw), delta, dyaw
+
+
+def pose_goal(pose: Pose2D) -> np.ndarray:
+    return np.array([pose.x, pose.y, math.cos(pose.yaw), math.sin(pose.yaw)], dtype=np.float32)
+
+
+class CartDockEnv(gym.Env):
+    __doc__ = __doc__
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(self, scenario: str = "SC", localizer="oracle", observation: str = "estimate",
+                 render_mode: str | None = None, cart: CartSpec | None = None,
+                 robot: RobotSpec | None = None, lidar: LidarSpec | None = None,
+                 task: TaskSpec | None = None, reward: RewardSpec | None = None,
+                 scenario_params: dict | None = None):
+        if observation not in OBSERVATION_MODES:
+            raise ValueError(f"unknown observation {observation!r}; valid: {', '.join(OBSERVATION_MODES)}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']}")
+        self.cart, self.robot = cart or CartSpec(), robot or RobotSpec()
+        self.lidar_spec, self.task, self.reward_spec = lidar or LidarSpec(), task or TaskSpec(), reward or RewardSpec()
+        self.scenario, self.scenario_params = scenario, dict(scenario_params or {})
+        self.observation_mode, self.render_mode = observation, render_mode
+        build_scene(scenario, self.cart, np.random.default_rng(0), self.task.start_distance,
+                    **self.scenario_params)  # validate the scenario name and parameters now
+        self.localizer = resolve_localizer(localizer, self.cart)
+        self.lidar = LidarArray(self.lidar_spec, self.robot)
+        self.dt = self.task.control_dt
+        self.stop_world = compose(IDENTITY, self.task.stop_in_cart)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = self._make_observation_space()
+        self._view = SceneView()
+        self._window = None
+
+    # ----------------------------------------------------------------- spaces
+    def _make_observation_space(self) -> spaces.Space:
+        r = self.robot
+        high = np.array([1, _POSITION_BOUND, _POSITION_BOUND, 1, 1, 2 * r.v_max, 2 * r.omega_max],
+                        dtype=np.float32)
+        low = -high
+        low[0] = 0.0
+        estimate = self._estimate_space = spaces.Box(low, high, dtype=np.float32)
+        if self.observation_mode == "estimate":
+            return estimate
+        if self.observation_mode == "scan":
+            n = self.lidar.n_rays
+            return spaces.Box(0.0, self.lidar_spec.range_max, (n,), np.float32)
+        goal_high = np.array([_POSITION_BOUND, _POSITION_BOUND, 1, 1], dtype=np.float32)
+        goal = spaces.Box(-goal_high, goal_high, dtype=np.float32)
+        return spaces.Dict({"observation": estimate, "achieved_goal": goal, "desired_goal": goal})
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"start_offset"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: ['start_offset']")
+        self.scene = build_scene(self.scenario, self.cart, self.np_random, self.task.start_distance,
+                                 start_offset=options.get("start_offset"), **self.scenario_params)
+        self.world = DockWorld(self.scene, self.robot, self.dt / self.task.physics_substeps)
+        self._starts, self._ends = outline_segments(self.scene.solids)
+        self._odometry = Odometry(self.robot, self.np_random)
+        self._lidar_key = int(self.np_random.integers(2**63))
+        if self.localizer is not None and hasattr(self.localizer, "reset"):
+            self.localizer.reset()
+        self._steps = 0
+        self._odom = (0.0, 0.0)
+        self._command = (0.0, 0.0)
+        self._trail = [self.world.pose]
+        self._distance = self._distance_to_stop(self.world.pose)
+        self._scan: LidarScan | None = None
+        self._localize()
+        info = self._info(self.world.pose, {}, False, "approach")
+        return self._observation(), info
+
+    # ------------------------------------------------------------------- step
+    def step(self, action):
+        command = self._command_from(action)
+        before = self.world.pose
+        self.world.step(command, self.task.physics_substeps)
+        pose = self.world.pose
+        self._steps += 1
+        self._command = command
+        self._trail.append(pose)
+        self._odom = self._odometry.measure(before, pose, self.dt, self.np_random)
+        self._scan = None
+        self._localize()
+        in_stop = relative(self.stop_world, pose)
+        collision = self.world.contacts > 0
+        stopped = self._is_stopped()
+        within = bool(self.task.within_tolerance(in_stop.x, in_stop.y, in_stop.yaw))
+        left_area = math.hypot(in_stop.x, in_stop.y) > self.task.area_radius
+        success = stopped and within and not collision
+        terminated = collision or stopped or left_area
+        truncated = not terminated and self._steps >= self.task.max_steps
+        terms = self._reward_terms(pose, success, collision, (stopped and not within) or left_area)
+        reward = sum(terms.values())
+        phase = "docked" if success else "failed" if terminated else self._phase(pose)
+        info = self._info(pose, terms, success, phase)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), float(reward), terminated, truncated, info
+
+    def _command_from(self, action) -> tuple[float, float]:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be numeric with shape (2,), got {action!r}") from None
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        return float(a[0]) * self.robot.v_max, float(a[1]) * self.robot.omega_max
+
+    def _is_stopped(self) -> bool:
+        task = self.task
+        v_cmd, w_cmd = self._command
+        v, w = self.world.velocity
+        return max(abs(v_cmd), abs(v)) < task.stop_speed and max(abs(w_cmd), abs(w)) < task.stop_omega
+
+    def _phase(self, pose: Pose2D) -> str:
+        front = compose(pose, Pose2D(self.robot.length / 2, 0.0, 0.0))
+        return "entering" if front.x >= self.cart.mouth_x else "approach"
+
+    # ------------------------------------------------------------- perception
+    @property
+    def scan(self) -> LidarScan:
+        """This step's lidar scan; noise is seeded per (episode, step), so reading it is free of
+        side effects on the rest of the simulation."""
+        if self._scan is None:
+            rng = np.random.Generator(np.random.PCG64([self._lidar_key, self._steps]))
+            self._scan = self.lidar.scan(self.world.pose, self._starts, self._ends, rng)
+        return self._scan
+
+    def _localize(self) -> None:
+        truth = inverse(self.world.pose)  # C is the world origin, so T_R_C = T_W_R^-1
+        self._truth_cart = truth
+        self._loc_ms = 0.0
+        if self.localizer is None:
+            self._estimate = None
+            return
+        if getattr(self.localizer, "uses_truth", False):
+            self._estimate = self.localizer.estimate_from_truth(truth, self.np_random)
+            return
+        points = self.scan.points
+        start = time.perf_counter()
+        estimate = self.localizer.estimate(points)
+        self._loc_ms = (time.perf_counter() - start) * 1000.0
+        self._estimate = estimate if isinstance(estimate, CartEstimate) else None
+
+    def _estimate_vector(self) -> np.ndarray:
+        vec = np.zeros(7, dtype=np.float32)
+        if self._estimate is not None:
+            p = self._estimate.pose
+            vec[:5] = (1.0, p.x, p.y, math.cos(p.yaw), math.sin(p.yaw))
+        vec[5:] = self._odom
+        return np.clip(vec, self._estimate_space.low, self._estimate_space.high)
+
+    def _observation(self):
+        if self.observation_mode == "estimate":
+            return self._estimate_vector()
+        if self.observation_mode == "scan":
+            ranges = self.scan.ranges.reshape(-1)
+            return np.where(np.isfinite(ranges), ranges, self.lidar_spec.range_max).astype(np.float32)
+        achieved = np.clip(pose_goal(relative(self.stop_world, self.world.pose)), -_POSITION_BOUND,
+                           _POSITION_BOUND)
+        return {"observation": self._estimate_vector(), "achieved_goal": achieved,
+                "desired_goal": pose_goal(IDENTITY)}
+
+    # ----------------------------------------------------------------- reward
+    def _distance_to_stop(self, pose: Pose2D) -> float:
+        in_stop = relative(self.stop_world, pose)
+        return math.hypot(in_stop.x, in_stop.y) + self.reward_spec.yaw_weight * abs(in_stop.yaw)
+
+    def _reward_terms(self, pose: Pose2D, success: bool, collision: bool, failure: bool) -> dict:
+        spec = self.reward_spec
+        if self.observation_mode == "goal":
+            obs = self._observation()
+            reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], {"collision": collision})
+            return {"goal": float(reward)}
+        distance = self._distance_to_stop(pose)
+        progress, self._distance = self._distance - distance, distance
+        return {"progress": spec.progress_weight * progress, "time": -spec.time_penalty,
+                "success": spec.success_bonus * success, "collision": -spec.collision_penalty * collision,
+                "failure": -spec.failure_penalty * failure}
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        """Goal-mode reward, vectorised over leading axes (SB3 HER passes arrays and info dicts)."""
+        achieved = np.asarray(achieved_goal, dtype=np.float64)
+        desired = np.asarray(desired_goal, dtype=np.float64)
+        distance, delta, dyaw = goal_distance(achieved, desired, self.reward_spec.yaw_weight)
+        within = self.task.within_tolerance(delta[..., 0], delta[..., 1], dyaw)
+        infos = [info] if isinstance(info, dict) else list(info) if info is not None else []
+        collided = np.array([bool(i.get("collision", False)) for i in infos], dtype=float)
+        collided = collided.reshape(distance.shape) if collided.size == distance.size else 0.0
+        spec = self.reward_spec
+        return -distance * self.dt + spec.success_bonus * within - spec.collision_penalty * collided
+
+    # ------------------------------------------------------------------- info
+    def _info(self, pose: Pose2D, terms: dict, success: bool, phase: str) -> dict:
+        in_stop = relative(self.stop_world, pose)
+        return {"truth": in_stop, "truth_cart": self._truth_cart, "estimate": self._estimate,
+                "errors": (in_stop.x, in_stop.y, in_stop.yaw), "phase": phase, "is_success": success,
+                "collision": self.world.contacts > 0, "reward_terms": terms, "loc_ms": self._loc_ms,
+                "odometry": self._odom}
+
+    # ----------------------------------------------------------------- render
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        image = self.render_frame()
+        if self.render_mode == "rgb_array":
+            return image
+        import matplotlib.pyplot as plt
+
+        if self._window is None:
+            plt.ion()
+            self._window = plt.imshow(image)
+            plt.axis("off")
+        else:
+            self._window.set_data(image)
+        plt.pause(1.0 / self.metadata["render_fps"])
+        return None
+
+    def render_frame(self) -> np.ndarray:
+        """An RGB image of the scene, robot, lidar points and the estimated cart frame."""
+        import cv2
+
+        pose = self.world.pose
+        estimate = None if self._estimate is None else compose(pose, self._estimate.pose)
+        points_world = pose.transform_points(self.scan.points)
+        trail = np.array([(p.x, p.y) for p in self._trail])
+        image = self._view.draw(self.scene.solids, robot_outline(pose, self.robot.outline), points_world,
+                                estimate, self.stop_world, trail)
+        label = f"{self.scenario} step {self._steps}  R in S: {heading_label(relative(self.stop_world, pose))}"
+        cv2.putText(image, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
+        return image
+
+    def close(self):
+        if self._window is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close("all")
+            self._window = None

@@ -1,0 +1,55 @@
+"""Differential-drive actuation and odometry: small pure functions.
+
+Drive: the commanded body velocity (v, omega) is clipped to the robot's limits, passed through a
+first-order motor lag with time constant tau, and rate-limited by the acceleration limits:
+
+    dv = clip((v_cmd - v) * (1 - exp(-dt / tau)), -a_max dt, a_max dt)
+
+(the same for omega with alpha_max). With tau = 0 the lag is a pass-through.
+
+Odometry: the true displacement over a step, expressed in the robot frame at the step's start,
+(dx, dyaw), gives v = dx / dt and omega = dyaw / dt; the measurement multiplies them by a
+per-episode scale error (1 + s), s ~ N(0, odom_scale_sigma^2), and adds white noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dock_env.geometry import Pose2D, relative
+from dock_env.specs import RobotSpec
+
+
+def limit_command(robot: RobotSpec, v_cmd: float, omega_cmd: float) -> tuple[float, float]:
+    """Clip a command to the velocity limits."""
+    return (min(max(v_cmd, -robot.v_max), robot.v_max),
+            min(max(omega_cmd, -robot.omega_max), robot.omega_max))
+
+
+def drive_response(robot: RobotSpec, velocity: tuple[float, float], command: tuple[float, float],
+                   dt: float) -> tuple[float, float]:
+    """Body velocity (v, omega) after ``dt`` of lagged, rate-limited tracking of ``command``."""
+    gain = 1.0 if robot.motor_lag == 0 else 1.0 - math.exp(-dt / robot.motor_lag)
+    v, omega = velocity
+    v_cmd, omega_cmd = limit_command(robot, *command)
+    dv = min(max((v_cmd - v) * gain, -robot.accel_max * dt), robot.accel_max * dt)
+    dw = min(max((omega_cmd - omega) * gain, -robot.alpha_max * dt), robot.alpha_max * dt)
+    return v + dv, omega + dw
+
+
+class Odometry:
+    """Noisy wheel odometry: measured (v, omega) from consecutive true poses."""
+
+    def __init__(self, robot: RobotSpec, rng: np.random.Generator):
+        self.robot = robot
+        self.scale = 1.0 + robot.odom_scale_sigma * float(rng.standard_normal())
+
+    def measure(self, before: Pose2D, after: Pose2D, dt: float,
+                rng: np.random.Generator) -> tuple[float, float]:
+        step = relative(before, after)
+        noise_v, noise_w = rng.standard_normal(2)
+        v = self.scale * step.x / dt + self.robot.odom_v_sigma * noise_v
+        omega = self.scale * step.yaw / dt + self.robot.odom_omega_sigma * noise_w
+        return float(v), float(omega)

@@ -1,0 +1,183 @@
+"""Frozen, validated specifications of the cart, the robot, the lidars and the docking task.
+
+Every field is SI (m, rad, s). Values the paper gives are marked "(paper)"; the rest are
+assumptions of this project, kept as parameters. An invalid value raises ValueError naming
+the field, e.g. ``CartSpec(rail_gap=-1)`` -> "CartSpec.rail_gap must be > 0, got -1".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+from dock_env.geometry import Pose2D
+
+
+def _check_finite(obj) -> None:
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isfinite(v):
+                raise ValueError(f"{type(obj).__name__}.{f.name} must be finite, got {value!r}")
+
+
+def _require(obj, name: str, ok: bool, rule: str) -> None:
+    if not ok:
+        raise ValueError(f"{type(obj).__name__}.{name} must be {rule}, got {getattr(obj, name)!r}")
+
+
+def _positive(obj, *names: str) -> None:
+    for name in names:
+        _require(obj, name, getattr(obj, name) > 0, "> 0")
+
+
+def _non_negative(obj, *names: str) -> None:
+    for name in names:
+        _require(obj, name, getattr(obj, name) >= 0, ">= 0")
+
+
+def _probability(obj, *names: str) -> None:
+    for name in names:
+        _require(obj, name, 0 <= getattr(obj, name) < 1, "in [0, 1)")
+
+
+@dataclass(frozen=True)
+class CartSpec:
+    """The passive cart: two mirrored L-shaped rails (paper Fig. 3a, 7a).
+
+    In the rail-centre frame (x from the mouth to the back, y left) the left rail is the union of
+    its long section x in [-l/2, l/2], y in [g/2, g/2 + thickness] and its short leg at the mouth
+    x in [-l/2, -l/2 + thickness], y in [g/2, g/2 + t]: the leg points outward and its length t
+    is measured from the rail's inner face. The right rail is the mirror image. The pin (origin of
+    frame C) is the rail centre plus ``goal_offset`` = (x_off, y_off).
+    """
+
+    rail_gap: float = 0.42  # g, inner distance between the long sections (paper: 420 mm)
+    rail_length: float = 1.20  # l (assumed)
+    leg_length: float = 0.15  # t (assumed)
+    rail_thickness: float = 0.03  # (assumed)
+    goal_offset: tuple[float, float] = (0.0, 0.0)  # (x_off, y_off) of the pin from the rail centre
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _positive(self, "rail_gap", "rail_length", "leg_length", "rail_thickness")
+        _require(self, "leg_length", self.leg_length >= self.rail_thickness, ">= rail_thickness")
+        _require(self, "goal_offset", len(self.goal_offset) == 2, "a pair (x_off, y_off)")
+        object.__setattr__(self, "goal_offset", tuple(float(v) for v in self.goal_offset))
+
+    @property
+    def half_width(self) -> float:
+        """Half the width of the cart's envelope (outer tip of the legs)."""
+        return self.rail_gap / 2 + self.leg_length
+
+    @property
+    def rail_centre(self) -> Pose2D:
+        """The rail centre in frame C (the pin is the rail centre plus goal_offset)."""
+        return Pose2D(-self.goal_offset[0], -self.goal_offset[1], 0.0)
+
+    @property
+    def mouth_x(self) -> float:
+        """x of the mouth plane (front faces of the legs) in frame C."""
+        return -self.goal_offset[0] - self.rail_length / 2
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A differential-drive robot with a rectangular body (paper: 350 mm wide)."""
+
+    width: float = 0.35  # (paper)
+    length: float = 0.60  # (assumed)
+    mass: float = 60.0  # kg (assumed)
+    v_max: float = 0.40  # m/s forward/backward (assumed)
+    omega_max: float = 1.0  # rad/s (assumed)
+    accel_max: float = 0.5  # m/s^2 (assumed)
+    alpha_max: float = 2.0  # rad/s^2 (assumed)
+    motor_lag: float = 0.05  # s, first-order time constant of the drive (assumed)
+    odom_scale_sigma: float = 0.005  # per-episode relative scale error of odometry (assumed)
+    odom_v_sigma: float = 0.005  # m/s white noise on measured v (assumed)
+    odom_omega_sigma: float = 0.005  # rad/s white noise on measured omega (assumed)
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _positive(self, "width", "length", "mass", "v_max", "omega_max", "accel_max", "alpha_max")
+        _non_negative(self, "motor_lag", "odom_scale_sigma", "odom_v_sigma", "odom_omega_sigma")
+
+    @property
+    def outline(self) -> tuple[tuple[float, float], ...]:
+        """Body corners in frame R, counter-clockwise."""
+        hl, hw = self.length / 2, self.width / 2
+        return ((-hl, -hw), (hl, -hw), (hl, hw), (-hl, hw))
+
+
+def _front_corner_mounts() -> tuple[Pose2D, Pose2D]:
+    robot = RobotSpec()
+    hl, hw = robot.length / 2, robot.width / 2
+    return (Pose2D(hl, hw, math.pi / 4), Pose2D(hl, -hw, -math.pi / 4))
+
+
+@dataclass(frozen=True)
+class LidarSpec:
+    """Two RPLiDAR-A2-like 360-degree scanners, merged into frame R.
+
+    Beam k of a unit points at mount.yaw + k * 2 pi / n_beams in frame R. The range noise is
+    Gaussian with sigma(r) = range_sigma + range_sigma_per_m * r (the A2 datasheet quotes < 1 %
+    of range). A return is dropped with probability ``dropout``, and always when the ray meets
+    the surface at more than ``max_incidence`` from its normal (grazing rays return no echo).
+    Rays blocked by the robot's own body never return; ``mounts`` default to the body's front
+    corners, facing +-45 degrees.
+    """
+
+    n_beams: int = 800  # 0.45 deg resolution (paper: RPLiDAR A2)
+    range_min: float = 0.15
+    range_max: float = 12.0
+    range_sigma: float = 0.002  # m (assumed)
+    range_sigma_per_m: float = 0.002  # m per m of range (assumed)
+    dropout: float = 0.02  # (assumed)
+    max_incidence: float = math.radians(85.0)  # (assumed)
+    mounts: tuple[Pose2D, ...] = field(default_factory=_front_corner_mounts)
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _require(self, "n_beams", isinstance(self.n_beams, int) and self.n_beams >= 8, "an int >= 8")
+        _positive(self, "range_min")
+        _require(self, "range_max", self.range_max > self.range_min, "> range_min")
+        _non_negative(self, "range_sigma", "range_sigma_per_m")
+        _probability(self, "dropout")
+        _require(self, "max_incidence", 0 < self.max_incidence <= math.pi / 2, "in (0, pi/2]")
+        _require(self, "mounts", len(self.mounts) >= 1, "a non-empty tuple of Pose2D")
+        _require(self, "mounts", all(isinstance(m, Pose2D) for m in self.mounts), "Pose2D items")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """The docking task and its success criterion (paper V-A)."""
+
+    stop_distance: float = 0.70  # S is C shifted by this along -x (paper: 70 cm before the pin)
+    tol_x: float = 0.035  # (paper)
+    tol_y: float = 0.035  # (paper)
+    tol_yaw: float = math.radians(4.0)  # (paper)
+    start_distance: float = 1.36  # robot centre to the cart mouth at the start (paper: 1360 mm)
+    control_dt: float = 0.1  # s, one env step = one lidar scan at 10 Hz
+    physics_substeps: int = 5  # pymunk steps per env step
+    max_steps: int = 400  # truncation (40 s)
+    stop_speed: float = 0.01  # m/s: below this (and stop_omega), commanded and measured: stopped
+    stop_omega: float = 0.02  # rad/s
+    area_radius: float = 3.0  # m from the stop point: leaving it ends the episode
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _positive(self, "stop_distance", "tol_x", "tol_y", "tol_yaw", "start_distance")
+        _positive(self, "control_dt", "stop_speed", "stop_omega", "area_radius")
+        for name in ("physics_substeps", "max_steps"):
+            value = getattr(self, name)
+            _require(self, name, isinstance(value, int) and value >= 1, "an int >= 1")
+
+    @property
+    def stop_in_cart(self) -> Pose2D:
+        """Frame S in frame C."""
+        return Pose2D(-self.stop_distance, 0.0, 0.0)
+
+    def within_tolerance(self, x_err, y_err, yaw_err):
+        """|x_err| <= tol_x and |y_err| <= tol_y and |yaw_err| <= tol_yaw (arrays broadcast)."""
+        return (abs(x_err) <= self.tol_x) & (abs(y_err) <= self.tol_y) & (abs(yaw_err) <= self.tol_yaw)

@@ -1,0 +1,83 @@
+"""The pymunk world: static solids, the robot body driven through a kinematic control body.
+
+As in pymunk's ``examples/tank.py``, the robot is a dynamic box tied to a kinematic control body
+by a PivotJoint (translation) and a GearJoint (rotation), both with ``max_bias = 0`` and a finite
+``max_force``: each sub-step the control body gets the wanted velocity and the joints drag the
+robot along, so contacts with rails and walls stop it physically instead of teleporting through.
+A ``space.on_collision`` begin-handler records every contact between the robot and a solid.
+A fresh Space is built on every reset.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pymunk
+
+from dock_env.geometry import Pose2D
+from dock_env.robot import drive_response
+from dock_env.scene import Scene
+from dock_env.specs import RobotSpec
+
+ROBOT_TYPE = 1
+SOLID_TYPE = 2
+_JOINT_FORCE_PER_KG = 200.0  # N/kg: strong enough to track 0.5 m/s^2, weak next to a wall
+
+
+def _record_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, world: DockWorld) -> None:
+    world.contacts += 1
+    kinds = [getattr(s, "kind", "") for s in arbiter.shapes]
+    world.contact_kinds.update(k for k in kinds if k)
+
+
+class DockWorld:
+    """A pymunk Space holding one scene and one robot."""
+
+    def __init__(self, scene: Scene, robot: RobotSpec, dt: float):
+        self.robot_spec = robot
+        self.dt = dt
+        self.space = pymunk.Space()
+        self.space.iterations = 10
+        for solid in scene.solids:
+            for part in solid.parts:
+                shape = pymunk.Poly(self.space.static_body, [tuple(p) for p in part])
+                shape.collision_type = SOLID_TYPE
+                shape.friction = 0.6
+                shape.kind = solid.kind
+                self.space.add(shape)
+        moment = pymunk.moment_for_box(robot.mass, (robot.length, robot.width))
+        self.body = pymunk.Body(robot.mass, moment)
+        self.body.position = (scene.start.x, scene.start.y)
+        self.body.angle = scene.start.yaw
+        box = pymunk.Poly.create_box(self.body, (robot.length, robot.width))
+        box.collision_type = ROBOT_TYPE
+        box.friction = 0.6
+        self.control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self.control.position = self.body.position
+        self.control.angle = self.body.angle
+        pivot = pymunk.PivotJoint(self.control, self.body, (0, 0), (0, 0))
+        gear = pymunk.GearJoint(self.control, self.body, 0.0, 1.0)
+        for joint in (pivot, gear):
+            joint.max_bias = 0.0
+        pivot.max_force = _JOINT_FORCE_PER_KG * robot.mass
+        gear.max_force = _JOINT_FORCE_PER_KG * moment
+        self.space.add(self.body, box, self.control, pivot, gear)
+        self.space.on_collision(ROBOT_TYPE, SOLID_TYPE, begin=_record_contact, data=self)
+        self.velocity = (0.0, 0.0)  # actuated body velocity (v, omega) after the drive model
+        self.contacts = 0
+        self.contact_kinds: set[str] = set()
+
+    @property
+    def pose(self) -> Pose2D:
+        x, y = self.body.position
+        return Pose2D(x, y, math.atan2(math.sin(self.body.angle), math.cos(self.body.angle)))
+
+    def step(self, command: tuple[float, float], substeps: int) -> None:
+        """Advance ``substeps`` physics steps of ``dt`` while tracking ``command`` = (v, omega)."""
+        for _ in range(substeps):
+            self.velocity = drive_response(self.robot_spec, self.velocity, command, self.dt)
+            v, omega = self.velocity
+            angle = self.body.angle
+            self.control.velocity = (v * math.cos(angle), v * math.sin(angle))
+            self.control.angular_velocity = omega
+            self.space.step(self.dt)
