@@ -13,7 +13,7 @@ from dock_env.specs import CartSpec, LidarSpec, RobotSpec, TaskSpec
 
 ENV_ID = "CartDock-v0"
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="dock_env.env:CartDockEnv")
+    register(id=ENV_ID, entry_point="dock_env.env:make_env")
 
 __all__ = ["ENV_ID", "IDENTITY", "PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS", "CartEstimate",
            "CartSpec", "LidarSpec", "Localizer", "OracleLocalizer", "Pose2D", "RobotSpec", "TaskSpec",

@@ -112,6 +112,21 @@ def goal_distance(achieved: np.ndarray, desired: np.ndarray, yaw_weight: float):
     return np.hypot(delta[..., 0], delta[..., 1]) + yaw_weight * np.abs(dyaw), delta, dyaw
 
 
+def goal_reward(achieved_goal, desired_goal, info, task: TaskSpec, spec: RewardSpec, dt: float) -> np.ndarray:
+    """-d dt + success_bonus [within tolerance] - collision_penalty [info collision], vectorised.
+
+    ``info`` is a dict, a sequence of dicts (one per goal, as SB3's HER passes) or None.
+    """
+    achieved = np.asarray(achieved_goal, dtype=np.float64)
+    desired = np.asarray(desired_goal, dtype=np.float64)
+    distance, delta, dyaw = goal_distance(achieved, desired, spec.yaw_weight)
+    within = task.within_tolerance(delta[..., 0], delta[..., 1], dyaw)
+    infos = [info] if isinstance(info, dict) else [] if info is None else list(info)
+    collided = np.array([bool(i.get("collision", False)) for i in infos], dtype=float)
+    collided = collided.reshape(distance.shape) if collided.size == distance.size else 0.0
+    return -distance * dt + spec.success_bonus * within - spec.collision_penalty * collided
+
+
 def pose_goal(pose: Pose2D) -> np.ndarray:
     return np.array([pose.x, pose.y, math.cos(pose.yaw), math.sin(pose.yaw)], dtype=np.float32)
 
@@ -119,14 +134,16 @@ def pose_goal(pose: Pose2D) -> np.ndarray:
 class CartDockEnv(gym.Env):
     __doc__ = __doc__
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    _modes = ("estimate", "scan")
 
     def __init__(self, scenario: str = "SC", localizer="oracle", observation: str = "estimate",
                  render_mode: str | None = None, cart: CartSpec | None = None,
                  robot: RobotSpec | None = None, lidar: LidarSpec | None = None,
                  task: TaskSpec | None = None, reward: RewardSpec | None = None,
                  scenario_params: dict | None = None):
-        if observation not in OBSERVATION_MODES:
-            raise ValueError(f"unknown observation {observation!r}; valid: {', '.join(OBSERVATION_MODES)}")
+        if observation not in self._modes:
+            raise ValueError(f"unknown observation {observation!r} for {type(self).__name__}; valid: "
+                             f"{', '.join(self._modes)} (gym.make picks the class for every mode)")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']}")
         self.cart, self.robot = cart or CartSpec(), robot or RobotSpec()
@@ -290,25 +307,14 @@ class CartDockEnv(gym.Env):
         spec = self.reward_spec
         if self.observation_mode == "goal":
             obs = self._observation()
-            reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], {"collision": collision})
+            reward = goal_reward(obs["achieved_goal"], obs["desired_goal"], {"collision": collision},
+                                 self.task, spec, self.dt)
             return {"goal": float(reward)}
         distance = self._distance_to_stop(pose)
         progress, self._distance = self._distance - distance, distance
         return {"progress": spec.progress_weight * progress, "time": -spec.time_penalty,
                 "success": spec.success_bonus * success, "collision": -spec.collision_penalty * collision,
                 "failure": -spec.failure_penalty * failure}
-
-    def compute_reward(self, achieved_goal, desired_goal, info):
-        """Goal-mode reward, vectorised over leading axes (SB3 HER passes arrays and info dicts)."""
-        achieved = np.asarray(achieved_goal, dtype=np.float64)
-        desired = np.asarray(desired_goal, dtype=np.float64)
-        distance, delta, dyaw = goal_distance(achieved, desired, self.reward_spec.yaw_weight)
-        within = self.task.within_tolerance(delta[..., 0], delta[..., 1], dyaw)
-        infos = [info] if isinstance(info, dict) else list(info) if info is not None else []
-        collided = np.array([bool(i.get("collision", False)) for i in infos], dtype=float)
-        collided = collided.reshape(distance.shape) if collided.size == distance.size else 0.0
-        spec = self.reward_spec
-        return -distance * self.dt + spec.success_bonus * within - spec.collision_penalty * collided
 
     # ------------------------------------------------------------------- info
     def _info(self, pose: Pose2D, terms: dict, success: bool, phase: str) -> dict:
@@ -357,3 +363,27 @@ class CartDockEnv(gym.Env):
 
             plt.close("all")
             self._window = None
+
+
+class CartDockGoalEnv(CartDockEnv):
+    """CartDock-v0 with the goal-conditioned Dict observation and ``compute_reward`` for HER.
+
+    A separate class because SB3 and Gymnasium-Robotics treat any env with ``compute_reward``
+    as goal-conditioned.
+    """
+
+    _modes = ("goal",)
+
+    def __init__(self, observation: str = "goal", **kwargs):
+        super().__init__(observation=observation, **kwargs)
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return goal_reward(achieved_goal, desired_goal, info, self.task, self.reward_spec, self.dt)
+
+
+def make_env(observation: str = "estimate", **kwargs) -> CartDockEnv:
+    """The entry point of CartDock-v0: the goal-conditioned class for observation="goal"."""
+    if observation not in OBSERVATION_MODES:
+        raise ValueError(f"unknown observation {observation!r}; valid: {', '.join(OBSERVATION_MODES)}")
+    cls = CartDockGoalEnv if observation == "goal" else CartDockEnv
+    return cls(observation=observation, **kwargs)

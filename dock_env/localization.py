@@ -35,6 +35,17 @@ class CartEstimate:
         """T_cart_robot = T_robot_cart^-1, 3x3 (the paper's A_cart^robot)."""
         return inverse(self.pose).matrix
 
+    def __eq__(self, other: object) -> bool:
+        """Equal pose and covariance; ``debug`` is diagnostic and not compared."""
+        if not isinstance(other, CartEstimate):
+            return NotImplemented
+        if (self.covariance is None) != (other.covariance is None):
+            return False
+        same_cov = self.covariance is None or np.array_equal(self.covariance, other.covariance)
+        return self.pose == other.pose and bool(same_cov)
+
+    __hash__ = None  # type: ignore[assignment]
+
 
 @runtime_checkable
 class Localizer(Protocol):
