@@ -1,0 +1,457 @@
+"""Pose filters for the localizer's cart estimate: an EKF and a UKF (filterpy) with outlier gating.
+
+The paper feeds raw GR estimates to the controller and names an extended or unscented Kalman filter
+as future work (VI-B, "Noise effect"). These filters fuse the estimates of the cart frame C in the
+robot frame R with wheel odometry.
+
+## State and motion model
+The state is x = (x, y, yaw), the pose of C in the CURRENT robot frame R: what the localizer
+measures and what the controller needs. The cart is static in the odometry frame O, so x changes
+only because the robot moves. If the robot moves by delta = (dx, dy, theta) (frame R_{k+1} in R_k),
+
+    x_{k+1} = delta^-1 o x_k:   p' = Rot(-theta) (p - d),   yaw' = wrap(yaw - theta),
+
+with p = (x, y) and d = (dx, dy). The displacement comes from odometry (v, omega) over dt with the
+unicycle model (constant v and omega, i.e. an arc). `dock_env.robot.Odometry` reports v as the
+forward component of the step divided by dt and omega as the yaw change divided by dt; the arc with
+that forward component and yaw change theta ends at r (sin theta, 1 - cos theta), so
+
+    theta = omega dt,   d = (v dt, v dt tan(theta / 2)).
+
+(If v is the arc speed instead, dx is off by the factor 1 - theta^2 / 6, under 0.2 % for the robot's
+|omega dt| <= 0.1 rad.) Jacobians, with c = cos theta, s = sin theta, J = [[0, 1], [-1, 0]]:
+
+    F = dx'/dx = [[c, s, 0], [-s, c, 0], [0, 0, 1]]            (independent of x)
+    G = dx'/d(v, omega):  dp'/dv     = -Rot(-theta) dt (1, tan(theta / 2))
+                          dp'/domega = dt Rot(-theta) (J (p - d) - (0, v dt / (2 cos^2(theta / 2))))
+                          dyaw'/dv = 0,  dyaw'/domega = -dt
+    Q = G diag(sigma_v^2, sigma_omega^2) G^T + dt diag(walk_xy^2, walk_xy^2, walk_yaw^2).
+
+The J (p - d) term is the lever arm: yaw-rate noise moves a cart at distance |p| sideways by
+|p| sigma_omega dt. The random-walk term (walk_xy, walk_yaw) absorbs what white odometry noise does
+not model (per-episode scale error, slip, localizer bias that drifts with the view).
+
+## Measurement model and gating
+z = x + n, n ~ N(0, R), so H = I; R is the estimate's covariance when given, else
+diag(sigma_xy^2, sigma_xy^2, sigma_yaw^2). Innovation y = z - x with the yaw wrapped, S = P + R,
+NIS = y^T S^-1 y ~ chi2(3) for a consistent filter. A measurement is accepted iff
+NIS <= chi2.ppf(gate_probability, 3) (11.34 for the default 0.99); the update is then applied
+(filterpy computes y and S; a gated update is rolled back). The first finite measurement
+initialises x = z, P = R without a gate. After `max_rejections` consecutive gate rejections the
+next rejected measurement re-initialises the filter instead (update returns True), so a wrong
+initial lock (or a moved cart) cannot persist; None disables this. A None measurement, or one with
+a NaN or inf value in the pose or the covariance, is a dropout: no update, returns False, and does
+not count as a rejection.
+
+## Why this state
+The alternative, the cart pose in O, has a trivial prediction but a measurement
+h = relative(T_O_R, x) through the dead-reckoned robot pose, whose error grows without bound and
+is shared by all measurements: a consistent filter then needs the robot pose in the state too
+(6 states, two angles). With C in R the filter has 3 states, a linear measurement (H = I, the
+EKF update is exact), a prediction that is affine in (x, y), and odometry noise entering once per
+step as process noise, which is what it physically is. Angles stay continuous across +-pi because
+every angle operation is on the circle: residuals and sigma-point offsets are wrapped, the yaw is
+wrapped after each step, and the UKF averages angles as atan2(sum w sin, sum w cos).
+
+## Keeping P symmetric positive definite
+filterpy's EKF uses the Joseph form. After every predict and update P <- (P + P^T) / 2 (exactly
+symmetric in floating point), and if a Cholesky factorisation fails the eigenvalues are clipped
+to a small floor. The UKF defaults to alpha = 1, beta = 2, kappa = 0: all weights are
+non-negative (Wm0 = 0, Wc0 = 2), so the unscented covariance is a positive combination. Its sigma
+points are regenerated from (x, P) after predict (filterpy 1.4.5 does not), so update sees Q.
+
+## Use with CartDock-v0
+Each step: ``f.predict(obs[5], obs[6], env.unwrapped.dt)`` (odometry over the step just taken),
+then ``f.update(estimate_or_None)``; ``f.pose`` is then C in the current R.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from scipy.stats import chi2
+
+from dock_env.geometry import Pose2D, wrap_angle
+from dock_env.localization import CartEstimate
+
+FILTERS = ("ekf", "ukf")
+_EIG_FLOOR = 1e-12  # m^2 / rad^2: the smallest variance P may hold (1 micrometre, 1 microradian)
+
+
+# --------------------------------------------------------------------------- models (pure)
+
+
+def displacement(v: float, omega: float, dt: float) -> np.ndarray:
+    """(dx, dy, theta) of the robot over dt: the arc with forward component v dt and yaw change omega dt."""
+    theta = omega * dt
+    return np.array([v * dt, v * dt * math.tan(0.5 * theta), theta])
+
+
+def motion_model(x: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
+    """C in R after the robot moved by (v, omega, dt): delta^-1 o x, yaw wrapped."""
+    dx, dy, theta = displacement(v, omega, dt)
+    c, s = math.cos(theta), math.sin(theta)
+    px, py = x[0] - dx, x[1] - dy
+    return np.array([c * px + s * py, -s * px + c * py, wrap_angle(x[2] - theta)])
+
+
+def motion_jacobians(x: np.ndarray, v: float, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """F = d motion / d x (3x3) and G = d motion / d (v, omega) (3x2), at x."""
+    dx, dy, theta = displacement(v, omega, dt)
+    c, s = math.cos(theta), math.sin(theta)
+    rot = np.array([[c, s], [-s, c]])  # Rot(-theta)
+    F = np.eye(3)
+    F[:2, :2] = rot
+    t = math.tan(0.5 * theta)
+    lever = np.array([x[1] - dy, -(x[0] - dx)])  # J (p - d)
+    dd_dtheta = np.array([0.0, 0.5 * v * dt / math.cos(0.5 * theta) ** 2])
+    G = np.zeros((3, 2))
+    G[:2, 0] = -rot @ np.array([dt, dt * t])
+    G[:2, 1] = dt * (rot @ (lever - dd_dtheta))
+    G[2, 1] = -dt
+    return F, G
+
+
+def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a - b for poses (x, y, yaw), any shape with 3 elements, the yaw difference wrapped."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    flat = d.reshape(-1)
+    flat[2] = wrap_angle(flat[2])
+    return flat.reshape(d.shape)
+
+
+def pose_mean(sigmas: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted mean of poses (rows of sigmas): linear in (x, y), atan2 of summed sin/cos in yaw."""
+    mean = weights @ sigmas
+    mean[2] = math.atan2(weights @ np.sin(sigmas[:, 2]), weights @ np.cos(sigmas[:, 2]))
+    return mean
+
+
+def condition_covariance(P: np.ndarray) -> np.ndarray:
+    """Exactly symmetric; eigenvalues clipped to a floor if P is not positive definite."""
+    P = 0.5 * (P + P.T)
+    w, V = np.linalg.eigh(P)
+    if w[0] >= _EIG_FLOOR:
+        return P
+    P = (V * np.maximum(w, _EIG_FLOOR)) @ V.T
+    return 0.5 * (P + P.T)
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+def _finite(name: str, value) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        out = math.nan
+    if isinstance(value, bool) or not math.isfinite(out):
+        raise ValueError(f"predict: {name} must be a finite number, got {value!r}")
+    return out
+
+
+def _check(owner: str, name: str, value, *, low: float = 0.0, strict: bool = False, high: float = math.inf):
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ValueError(f"{owner}.{name} must be a number, got {value!r}")
+    value = float(value)
+    ok = math.isfinite(value) and (value > low if strict else value >= low) and value <= high
+    if not ok:
+        bound = f"> {low}" if strict else f">= {low}"
+        bound += f" and <= {high}" if math.isfinite(high) else ""
+        raise ValueError(f"{owner}.{name} must be finite and {bound}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class PoseFilterParams:
+    """Noise model and gating of a pose filter (SI units; defaults match `dock_env.specs.RobotSpec`)."""
+
+    sigma_v: float = 0.005  # m/s, white noise of odometry v
+    sigma_omega: float = 0.005  # rad/s, white noise of odometry omega
+    walk_xy: float = 0.002  # m/sqrt(s), random walk of the cart position in R
+    walk_yaw: float = math.radians(0.2)  # rad/sqrt(s), random walk of the cart yaw in R
+    sigma_xy: float = 0.005  # m, measurement noise when the estimate has no covariance
+    sigma_yaw: float = math.radians(0.5)  # rad, idem
+    gate_probability: float = 0.99  # chi-square gate; 1.0 accepts everything
+    max_rejections: int | None = 10  # consecutive rejections before re-initialising; None: never
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        for name in ("sigma_v", "sigma_omega", "walk_xy", "walk_yaw"):
+            object.__setattr__(self, name, _check(owner, name, getattr(self, name)))
+        for name in ("sigma_xy", "sigma_yaw"):
+            object.__setattr__(self, name, _check(owner, name, getattr(self, name), strict=True))
+        object.__setattr__(self, "gate_probability",
+                           _check(owner, "gate_probability", self.gate_probability, strict=True, high=1.0))
+        n = self.max_rejections
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0):
+            raise ValueError(f"{owner}.max_rejections must be an int >= 0 or None, got {n!r}")
+
+    @property
+    def gate(self) -> float:
+        """The NIS threshold chi2.ppf(gate_probability, 3) (inf when gate_probability = 1)."""
+        return math.inf if self.gate_probability >= 1.0 else float(chi2.ppf(self.gate_probability, 3))
+
+    @property
+    def default_measurement_covariance(self) -> np.ndarray:
+        return np.diag([self.sigma_xy**2, self.sigma_xy**2, self.sigma_yaw**2])
+
+
+@dataclass(frozen=True)
+class UKFParams(PoseFilterParams):
+    """`PoseFilterParams` plus the Merwe scaled sigma points' alpha, beta, kappa."""
+
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        owner = type(self).__name__
+        object.__setattr__(self, "alpha", _check(owner, "alpha", self.alpha, strict=True, high=1.0))
+        object.__setattr__(self, "beta", _check(owner, "beta", self.beta))
+        object.__setattr__(self, "kappa", _check(owner, "kappa", self.kappa, low=-3.0, strict=True))
+
+
+# --------------------------------------------------------------------------- filters
+
+
+class PoseFilter:
+    """Common life cycle: validation, initialisation, gating, re-initialisation, SPD covariance."""
+
+    params_class: type[PoseFilterParams] = PoseFilterParams
+
+    def __init__(self, params: PoseFilterParams | None = None, **overrides):
+        if params is not None and overrides:
+            raise ValueError("give either params or keyword overrides, not both")
+        self.params = params if params is not None else _build_params(self.params_class, overrides)
+        if not isinstance(self.params, self.params_class):
+            raise ValueError(f"params must be a {self.params_class.__name__}, got {type(self.params).__name__}")
+        self._gate = self.params.gate
+        self.reset()
+
+    # -- state ------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the state: no pose until the next finite measurement."""
+        self._kf = None
+        self.nis: float | None = None
+        self.consecutive_rejections = 0
+        self.reinitialisations = 0
+
+    @property
+    def initialized(self) -> bool:
+        return self._kf is not None
+
+    @property
+    def pose(self) -> Pose2D | None:
+        """Filtered pose of C in the current R, or None before the first measurement."""
+        if self._kf is None:
+            return None
+        x = np.asarray(self._kf.x, dtype=float).reshape(3)
+        return Pose2D(x[0], x[1], x[2])
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        return None if self._kf is None else np.array(self._kf.P, dtype=float)
+
+    # -- predict / update ------------------------------------------------------------------------------
+    def predict(self, v: float, omega: float, dt: float) -> None:
+        """Move the state by the robot motion measured by odometry over dt (no-op before initialisation)."""
+        v, omega, dt = (_finite(name, value) for name, value in (("v", v), ("omega", omega), ("dt", dt)))
+        if dt <= 0:
+            raise ValueError(f"predict: dt must be > 0, got {dt!r}")
+        if abs(omega * dt) >= 0.5 * math.pi:
+            raise ValueError(f"predict: |omega * dt| must be < pi/2 (one step), got {omega * dt!r}")
+        if self._kf is None:
+            return
+        x = np.asarray(self._kf.x, dtype=float).reshape(3)
+        F, G = motion_jacobians(x, v, omega, dt)
+        p = self.params
+        Q = G @ np.diag([p.sigma_v**2, p.sigma_omega**2]) @ G.T
+        Q += dt * np.diag([p.walk_xy**2, p.walk_xy**2, p.walk_yaw**2])
+        self._predict(F, 0.5 * (Q + Q.T), v, omega, dt)
+
+    def update(self, measurement, covariance: np.ndarray | None = None) -> bool:
+        """Fuse one estimate of C in R; True if it was used, False for a dropout or a gated outlier.
+
+        measurement: Pose2D, CartEstimate (its covariance is used unless one is given), a sequence
+        (x, y, yaw), or None. covariance: 3x3 over (x, y, yaw), or None for the default.
+        """
+        self.nis = None
+        if isinstance(measurement, CartEstimate):
+            if covariance is None:
+                covariance = measurement.covariance
+            measurement = measurement.pose
+        if measurement is None:
+            return False
+        if isinstance(measurement, Pose2D):
+            z = measurement.as_array()
+        else:
+            z = np.asarray(measurement, dtype=float)
+            if z.shape != (3,):
+                raise ValueError(f"measurement must be a Pose2D, CartEstimate, (x, y, yaw) or None; got shape "
+                                 f"{z.shape}")
+        R = self._measurement_covariance(covariance)
+        if R is None or not np.all(np.isfinite(z)):
+            return False
+        z[2] = wrap_angle(z[2])
+        if self._kf is None:
+            self._initialise(z, R)
+            return True
+        saved = self._snapshot()
+        y, S = self._update(z, R)
+        self.nis = float(y @ np.linalg.solve(S, y))
+        if self.nis <= self._gate:
+            self.consecutive_rejections = 0
+            return True
+        self._restore(saved)
+        n = self.params.max_rejections
+        if n is not None and self.consecutive_rejections >= n:
+            self._initialise(z, R)
+            self.reinitialisations += 1
+            return True
+        self.consecutive_rejections += 1
+        return False
+
+    def _measurement_covariance(self, covariance) -> np.ndarray | None:
+        """A validated 3x3 R, or None if it holds NaN/inf (treated as a dropout)."""
+        if covariance is None:
+            return self.params.default_measurement_covariance
+        R = np.asarray(covariance, dtype=float)
+        if R.shape != (3, 3):
+            raise ValueError(f"covariance must be 3x3, got shape {R.shape}")
+        if not np.all(np.isfinite(R)):
+            return None
+        scale = max(1.0, float(np.max(np.abs(R))))
+        if np.max(np.abs(R - R.T)) > 1e-9 * scale:
+            raise ValueError("covariance must be symmetric")
+        R = 0.5 * (R + R.T)
+        if np.min(np.linalg.eigvalsh(R)) < -1e-12 * scale:
+            raise ValueError("covariance must be positive semi-definite")
+        return R
+
+    def _initialise(self, z: np.ndarray, R: np.ndarray) -> None:
+        self._kf = self._new_filter(z, condition_covariance(R))
+        self.consecutive_rejections = 0
+
+    # -- per-filter hooks -----------------------------------------------------------------------------
+    def _snapshot(self) -> tuple:
+        return np.copy(self._kf.x), np.copy(self._kf.P)
+
+    def _restore(self, saved: tuple) -> None:
+        self._kf.x, self._kf.P = saved
+
+    def _new_filter(self, z: np.ndarray, P: np.ndarray):
+        raise NotImplementedError
+
+    def _predict(self, F: np.ndarray, Q: np.ndarray, v: float, omega: float, dt: float) -> None:
+        raise NotImplementedError
+
+    def _update(self, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Apply the update; return the innovation y (3,) and its covariance S (3x3)."""
+        raise NotImplementedError
+
+
+class _OdometryEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with the nonlinear motion model as its state prediction (u = (v, omega, dt))."""
+
+    def predict_x(self, u=0):
+        v, omega, dt = u
+        self.x = motion_model(self.x.reshape(3), v, omega, dt).reshape(3, 1)
+
+
+def _identity_jacobian(x):
+    return np.eye(3)
+
+
+def _identity(x):
+    return np.asarray(x, dtype=float)
+
+
+class PoseEKF(PoseFilter):
+    """Extended Kalman filter of C in R (filterpy `ExtendedKalmanFilter`, Joseph-form update)."""
+
+    def _new_filter(self, z, P):
+        kf = _OdometryEKF(dim_x=3, dim_z=3)
+        kf.x = z.reshape(3, 1).copy()
+        kf.P = P
+        return kf
+
+    def _predict(self, F, Q, v, omega, dt):
+        kf = self._kf
+        kf.F, kf.Q = F, Q
+        kf.predict(u=(v, omega, dt))
+        kf.P = condition_covariance(kf.P)
+
+    def _update(self, z, R):
+        kf = self._kf
+        kf.update(z.reshape(3, 1), _identity_jacobian, _identity, R=R, residual=residual)
+        kf.x[2, 0] = wrap_angle(kf.x[2, 0])
+        kf.P = condition_covariance(kf.P)
+        return np.asarray(kf.y, dtype=float).reshape(3), np.asarray(kf.S, dtype=float)
+
+
+def _ukf_motion(x, dt, v=0.0, omega=0.0):
+    return motion_model(x, v, omega, dt)
+
+
+class PoseUKF(PoseFilter):
+    """Unscented Kalman filter of C in R (filterpy `UnscentedKalmanFilter`, `MerweScaledSigmaPoints`)."""
+
+    params_class = UKFParams
+
+    def _new_filter(self, z, P):
+        p = self.params
+        points = MerweScaledSigmaPoints(3, alpha=p.alpha, beta=p.beta, kappa=p.kappa, subtract=residual)
+        kf = UnscentedKalmanFilter(dim_x=3, dim_z=3, dt=1.0, hx=_identity, fx=_ukf_motion, points=points,
+                                   x_mean_fn=pose_mean, z_mean_fn=pose_mean, residual_x=residual,
+                                   residual_z=residual)
+        kf.x = z.copy()
+        kf.P = P
+        kf.sigmas_f = points.sigma_points(kf.x, kf.P)  # update() needs sigma points even before a predict
+        return kf
+
+    def _predict(self, F, Q, v, omega, dt):
+        kf = self._kf
+        kf.Q = Q
+        kf.predict(dt=dt, v=v, omega=omega)
+        kf.x[2] = wrap_angle(kf.x[2])
+        kf.P = condition_covariance(kf.P)
+        kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
+
+    def _update(self, z, R):
+        kf = self._kf
+        kf.update(z, R=R)
+        kf.x[2] = wrap_angle(kf.x[2])
+        kf.P = condition_covariance(kf.P)
+        y, S = np.asarray(kf.y, dtype=float).reshape(3), np.asarray(kf.S, dtype=float)
+        # the next update (without a predict in between) must start from the new posterior
+        kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
+        return y, S
+
+    def _snapshot(self):
+        return np.copy(self._kf.x), np.copy(self._kf.P), np.copy(self._kf.sigmas_f)
+
+    def _restore(self, saved):
+        self._kf.x, self._kf.P, self._kf.sigmas_f = saved
+
+
+_REGISTRY: dict[str, type[PoseFilter]] = {"ekf": PoseEKF, "ukf": PoseUKF}
+
+
+def _build_params(cls: type[PoseFilterParams], overrides: dict) -> PoseFilterParams:
+    valid = [f.name for f in fields(cls)]
+    unknown = sorted(set(overrides) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} field(s) {', '.join(unknown)}; valid: {', '.join(valid)}")
+    return cls(**overrides)
+
+
+def make_filter(name: str, **params) -> PoseFilter:
+    """A new pose filter by name ("ekf" or "ukf"); params override `PoseFilterParams` / `UKFParams` fields."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown filter {name!r}; valid: {', '.join(FILTERS)}")
+    return _REGISTRY[name](**params)
