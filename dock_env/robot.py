@@ -7,6 +7,12 @@ first-order motor lag with time constant tau, and rate-limited by the accelerati
 
 (the same for omega with alpha_max). With tau = 0 the lag is a pass-through.
 
+Unicycle motion over dt at constant (v, omega) moves the robot along an arc by
+
+    (dx, dy, dyaw) = (v sin(omega dt) / omega, v (1 - cos(omega dt)) / omega, omega dt)
+
+in its starting frame, and (v dt, 0, 0) as omega -> 0.
+
 Odometry: the true displacement over a step, expressed in the robot frame at the step's start,
 (dx, dyaw), gives v = dx / dt and omega = dyaw / dt; the measurement multiplies them by a
 per-episode scale error (1 + s), s ~ N(0, odom_scale_sigma^2), and adds white noise.
@@ -37,6 +43,14 @@ def drive_response(robot: RobotSpec, velocity: tuple[float, float], command: tup
     dv = min(max((v_cmd - v) * gain, -robot.accel_max * dt), robot.accel_max * dt)
     dw = min(max((omega_cmd - omega) * gain, -robot.alpha_max * dt), robot.alpha_max * dt)
     return v + dv, omega + dw
+
+
+def unicycle_displacement(v: float, omega: float, dt: float) -> Pose2D:
+    """The robot's pose after ``dt`` of constant (v, omega), in its pose at the start."""
+    turn = omega * dt
+    if abs(turn) < 1e-9:
+        return Pose2D(v * dt, 0.0, turn)
+    return Pose2D(v * math.sin(turn) / omega, v * (1.0 - math.cos(turn)) / omega, turn)
 
 
 class Odometry:

@@ -1,0 +1,92 @@
+"""One closed-loop trial of any controller with ``predict`` (PID, filtered PID, SB3 policies)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dock_env.geometry import Pose2D
+
+_NAN_POSE = (np.nan, np.nan, np.nan)
+
+
+def _row(pose: Pose2D | None) -> tuple[float, float, float]:
+    return _NAN_POSE if pose is None else (pose.x, pose.y, pose.yaw)
+
+
+@dataclass(frozen=True, eq=False)
+class TrialResult:
+    """What one docking attempt produced; poses are (x m, y m, yaw rad) rows, one per observation.
+
+    ``truth_in_stop``: the true robot pose in S. ``truth_cart`` / ``raw_estimates`` /
+    ``beliefs``: true, localizer-estimated (NaN: none) and controller-believed (NaN: none, or a
+    controller without a ``belief``) pose of C in R. ``stop_errors``: truth_in_stop at the end.
+    """
+
+    success: bool
+    collided: bool
+    terminated: bool
+    steps: int
+    final_phase: str
+    stop_errors: tuple[float, float, float]
+    times: np.ndarray
+    truth_in_stop: np.ndarray
+    truth_cart: np.ndarray
+    raw_estimates: np.ndarray
+    beliefs: np.ndarray
+    actions: np.ndarray
+    loc_ms: np.ndarray
+
+    @property
+    def estimate_errors(self) -> np.ndarray:
+        """raw estimate minus truth per step (NaN where no estimate), yaw wrapped."""
+        return _pose_difference(self.raw_estimates, self.truth_cart)
+
+    @property
+    def belief_errors(self) -> np.ndarray:
+        return _pose_difference(self.beliefs, self.truth_cart)
+
+
+def _pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    diff = a - b
+    diff[:, 2] = (diff[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return diff
+
+
+def run_trial(env, controller, seed: int, start_offset=None, max_steps: int | None = None) -> TrialResult:
+    """Reset ``env`` with ``seed`` (and ``start_offset`` = (y m, yaw rad) if given) and run
+    ``controller`` until the episode ends (or ``max_steps``)."""
+    options = None if start_offset is None else {"start_offset": start_offset}
+    obs, info = env.reset(seed=seed, options=options)
+    if hasattr(controller, "reset"):
+        controller.reset()
+    dt = env.unwrapped.dt
+    truth, cart, raw, beliefs, actions, loc_ms = [], [], [], [], [], []
+
+    def record(info) -> None:
+        truth.append(_row(info["truth"]))
+        cart.append(_row(info["truth_cart"]))
+        raw.append(_row(info["estimate"].pose if info["estimate"] is not None else None))
+        loc_ms.append(info["loc_ms"])
+
+    record(info)
+    terminated = truncated = False
+    episode_start = True
+    steps = 0
+    while not (terminated or truncated) and (max_steps is None or steps < max_steps):
+        action, _ = controller.predict(obs, state=None, episode_start=np.array([episode_start]),
+                                       deterministic=True)
+        episode_start = False
+        beliefs.append(_row(getattr(controller, "belief", None)))
+        actions.append(np.asarray(action, dtype=float).reshape(2))
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        record(info)
+    beliefs.append(_row(getattr(controller, "belief", None)))
+    return TrialResult(
+        success=bool(info["is_success"]), collided=bool(info["collision"]), terminated=bool(terminated),
+        steps=steps, final_phase=str(info["phase"]), stop_errors=_row(info["truth"]),
+        times=np.arange(steps + 1) * dt, truth_in_stop=np.array(truth), truth_cart=np.array(cart),
+        raw_estimates=np.array(raw), beliefs=np.array(beliefs), actions=np.array(actions).reshape(-1, 2),
+        loc_ms=np.array(loc_ms))

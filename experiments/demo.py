@@ -1,0 +1,45 @@
+"""A demo docking episode: PID pure-pursuit with the oracle localizer, saved as PNG and GIF."""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v3 as iio
+import numpy as np
+
+import controllers
+from dock_env import PAPER_START_OFFSETS
+from experiments.io import manifest, write_atomic, write_json
+
+
+def run_demo(out: str | Path, scenario: str = "DC", localizer: str = "oracle", seed: int = 0,
+             start_offset=PAPER_START_OFFSETS[0], gif_every: int = 2) -> dict:
+    """Dock once, write ``demo.png`` (final frame), ``demo.gif`` and ``demo.json``; return the summary."""
+    out = Path(out)
+    env = gym.make("CartDock-v0", scenario=scenario, localizer=localizer, render_mode="rgb_array")
+    controller = controllers.make("pid")
+    obs, info = env.reset(seed=seed, options={"start_offset": start_offset})
+    frames = [env.render()]
+    done, steps = False, 0
+    while not done:
+        action, _ = controller.predict(obs, episode_start=np.array([steps == 0]))
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        done = terminated or truncated
+        if steps % gif_every == 0 or done:
+            frames.append(env.render())
+    env.close()
+    buffer = io.BytesIO()
+    iio.imwrite(buffer, np.stack(frames), extension=".gif", duration=100 * gif_every, loop=0)
+    write_atomic(out / "demo.gif", buffer.getvalue())
+    write_atomic(out / "demo.png", iio.imwrite("<bytes>", frames[-1], extension=".png"))
+    x_err, y_err, yaw_err = info["errors"]
+    summary = {"scenario": scenario, "localizer": localizer, "controller": "pid", "seed": seed,
+               "start_offset": list(start_offset), "steps": steps, "success": bool(info["is_success"]),
+               "collided": bool(info["collision"]), "x_err_mm": x_err * 1000, "y_err_mm": y_err * 1000,
+               "yaw_err_deg": math.degrees(yaw_err)}
+    write_json(out / "demo.json", manifest(**summary))
+    return summary

@@ -1,0 +1,114 @@
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import controllers
+import dock_env
+from controllers.pid import carry_forward, pursuit_curvature, robot_in_stop
+from dock_env import PAPER_START_OFFSETS, Pose2D, compose, inverse
+from dock_env.robot import unicycle_displacement
+
+# nine start poses: the paper's three offsets at its start distance (1.36 m) and at two closer points
+NINE_STARTS = [(offset, distance) for offset in PAPER_START_OFFSETS for distance in (1.36, 1.2, 1.0)]
+
+
+@pytest.mark.parametrize("filter_name", [None, "ekf"])
+@pytest.mark.parametrize("scenario", dock_env.PAPER_SCENARIOS)
+def test_oracle_pid_docks_from_the_nine_start_poses(scenario, filter_name):
+    for k, (offset, distance) in enumerate(NINE_STARTS):
+        env = gym.make("CartDock-v0", scenario=scenario, localizer="oracle",
+                       task=dock_env.TaskSpec(start_distance=distance))
+        result = controllers.run_trial(env, controllers.make("pid", filter=filter_name), seed=k,
+                                       start_offset=offset)
+        assert result.success, (scenario, offset, distance, result.final_phase, result.stop_errors)
+        x, y, yaw = result.stop_errors
+        assert abs(x) <= 0.035 and abs(y) <= 0.035 and abs(yaw) <= math.radians(4)
+
+
+def test_pure_pursuit_curvature_closed_form():
+    # robot on the axis, heading along it: the goal point is straight ahead -> no curvature
+    assert pursuit_curvature(Pose2D(-1.0, 0.0, 0.0), 0.5) == 0.0
+    # robot 0.1 m left of the axis, heading along it: goal at (L, -0.1) in R -> kappa = 2(-0.1)/(L^2 + 0.01)
+    kappa = pursuit_curvature(Pose2D(-1.0, 0.1, 0.0), 0.5)
+    assert math.isclose(kappa, -0.2 / 0.26, rel_tol=1e-12)
+    # the arc of that curvature through the robot passes through the goal point
+    r = 1 / kappa
+    assert math.isclose(0.5**2 + (-0.1 - r) ** 2, r**2, rel_tol=1e-9)
+
+
+def test_robot_in_stop_is_the_inverse_chain():
+    cart_in_robot = Pose2D(1.9, 0.05, math.radians(-10))
+    in_s = robot_in_stop(cart_in_robot, 0.7)
+    # R = C * S^-1... checked through matrices: T_S_R = (T_R_C T_C_S)^-1
+    expected = np.linalg.inv(cart_in_robot.matrix @ Pose2D(-0.7, 0.0, 0.0).matrix)
+    np.testing.assert_allclose(in_s.matrix, expected, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-0.4, 0.4), st.floats(-1, 1))
+def test_carry_forward_keeps_the_cart_fixed_in_the_world(v, omega):
+    robot_world = Pose2D(-1.5, 0.1, 0.2)
+    cart_world = Pose2D(0.0, 0.0, 0.0)
+    cart_in_robot = compose(inverse(robot_world), cart_world)
+    moved = compose(robot_world, unicycle_displacement(v, omega, 0.1))
+    carried = carry_forward(cart_in_robot, v, omega, 0.1)
+    np.testing.assert_allclose(compose(moved, carried).matrix, cart_world.matrix, atol=1e-12)
+
+
+def test_dropouts_are_carried_by_odometry_and_time_out_to_a_stop():
+    controller = controllers.make("pid", estimate_timeout=0.3)
+    valid = np.array([1, 1.9, 0.0, 1, 0, 0, 0], dtype=np.float32)
+    a0, _ = controller.predict(valid, episode_start=[True])
+    assert a0[0] > 0
+    lost = np.array([0, 0, 0, 0, 0, 0.2, 0.0], dtype=np.float32)
+    a1, _ = controller.predict(lost)
+    assert a1[0] > 0  # still driving on the carried belief
+    assert math.isclose(controller.belief.x, 1.9 - 0.02, abs_tol=1e-6)
+    for _ in range(3):
+        a, _ = controller.predict(lost)
+    assert controller.phase == "lost" and np.all(a == 0)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_estimates_are_dropouts_and_actions_stay_valid(bad):
+    for filter_name in (None, "ekf", "ukf"):
+        controller = controllers.make("pid", filter=filter_name)
+        controller.predict(np.array([1, 1.9, 0.02, 1, 0, 0, 0], np.float32), episode_start=[True])
+        before = controller.belief
+        obs = np.array([1, bad, 0.0, 1, 0, bad, 0], np.float32)
+        action, _ = controller.predict(obs)
+        assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1)
+        assert controller.belief is not None and math.isclose(controller.belief.x, before.x, abs_tol=1e-3)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=7, max_size=7))
+def test_no_observation_makes_a_nan_or_out_of_range_action(values):
+    controller = controllers.make("pid")
+    controller.predict(np.array([1, 1.9, 0.0, 1, 0, 0, 0], np.float32), episode_start=[True])
+    action, _ = controller.predict(np.array(values, dtype=np.float32))
+    assert action.shape == (2,) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1)
+
+
+def test_batched_predict_keeps_one_state_per_env():
+    controller = controllers.make("pid")
+    obs = np.array([[1, 1.9, 0.0, 1, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0]], np.float32)
+    actions, _ = controller.predict(obs, episode_start=[True, True])
+    assert actions.shape == (2, 2) and actions[0, 0] > 0 and np.all(actions[1] == 0)
+
+
+def test_bad_controller_arguments():
+    with pytest.raises(ValueError, match="valid: pid"):
+        controllers.make("mpc")
+    with pytest.raises(ValueError, match="lookahed"):
+        controllers.make("pid", lookahed=0.3)
+    with pytest.raises(ValueError, match="PIDParams.lookahead"):
+        controllers.make("pid", lookahead=-1.0)
+    with pytest.raises(ValueError, match="ekf"):
+        controllers.make("pid", filter="particle")
+    with pytest.raises(ValueError, match="shape"):
+        controllers.make("pid").predict(np.zeros(5))
