@@ -1,0 +1,228 @@
+"""Trial protocols: the paper's 72-trial study (V-A), a harder set, and a resumable parallel runner.
+
+A trial is one closed-loop docking attempt, fully named by a `TrialSpec`. Its seed comes from
+``numpy.random.SeedSequence(base_seed, spawn_key=(condition, scenario, start, rep))`` and does
+not depend on the localizer or controller: GR and CL (or raw and filtered) face the very same
+scene, start, sensor noise and odometry drift, which makes the comparison paired.
+
+Each finished trial is written atomically to ``DIR/trials/<trial_id>.json`` (its row and its
+trajectory); a re-run skips trials whose file exists, so an interrupted study resumes where it
+stopped and never reads a half-written file. ``trials.csv`` and ``trajectories.csv`` are then
+rebuilt, atomically, from those files, sorted by trial id, so a serial run and a parallel run
+write the same bytes (except the wall-clock column ``loc_ms_median``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import zlib
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+
+import controllers
+from controllers.pid import robot_in_stop
+import dock_env
+from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS, LidarSpec
+from experiments.io import write_atomic
+
+# name -> controllers.make(**kwargs)
+CONTROLLER_SPECS = {
+    "pid": {"name": "pid"},
+    "pid+ekf": {"name": "pid", "filter": "ekf"},
+    "pid+ukf": {"name": "pid", "filter": "ukf"},
+    "ppo": {"name": "ppo"},
+    "sac": {"name": "sac"},
+}
+LOCALIZERS = ("gr", "cl", "oracle")
+CONDITIONS = ("paper", "hard")
+# The harder set: noisier, lossier lidars and starts up to +-100 mm / +-20 deg.
+HARD_LIDAR = {"range_sigma": 0.005, "range_sigma_per_m": 0.005, "dropout": 0.10}
+HARD_OFFSET_LIMITS = (0.10, math.radians(20.0))
+TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller", "start_y_mm", "start_yaw_deg",
+                 "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",
+                 "steps", "time_to_stop_s", "est_rate", "est_y_jitter_mm", "est_yaw_jitter_deg",
+                 "belief_y_jitter_mm", "belief_yaw_jitter_deg", "loc_ms_median"]
+TRAJECTORY_COLUMNS = ["trial_id", "scenario", "localizer", "controller", "t_s", "x_mm", "y_mm", "yaw_deg",
+                      "est_x_mm", "est_y_mm", "est_yaw_deg"]
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    condition: str
+    scenario: str
+    localizer: str
+    controller: str
+    start_index: int
+    start_y: float  # m
+    start_yaw: float  # rad
+    rep: int
+    seed: int
+
+    @property
+    def trial_id(self) -> str:
+        return (f"{self.condition}-{self.scenario}-{self.localizer}-{self.controller}"
+                f"-s{self.start_index}-r{self.rep}")
+
+
+def _check_choices(kind: str, given: Iterable[str], valid: Sequence[str]) -> list[str]:
+    given = list(given)
+    bad = [g for g in given if g not in valid]
+    if bad or not given:
+        raise ValueError(f"unknown {kind} {bad or '(none given)'}; valid: {', '.join(valid)}")
+    return given
+
+
+def _name_key(name: str) -> int:
+    """A stable integer for a name, for SeedSequence spawn keys."""
+    return zlib.crc32(name.encode())
+
+
+def trial_seed(base_seed: int, condition: str, scenario: str, start_index: int, rep: int) -> int:
+    key = (_name_key(condition), _name_key(scenario), start_index, rep)
+    return int(np.random.SeedSequence(base_seed, spawn_key=key).generate_state(1)[0])
+
+
+def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequence[str] = ("pid",),
+                 scenarios: Sequence[str] = PAPER_SCENARIOS, reps: int = 3, base_seed: int = 0,
+                 condition: str = "paper", starts: int | None = None) -> list[TrialSpec]:
+    """The trial list: scenarios x starts x reps x localizers x controllers.
+
+    condition "paper": the paper's three start offsets (``starts`` limits them to the first n).
+    condition "hard": ``starts`` (default 3) offsets drawn uniformly within HARD_OFFSET_LIMITS,
+    the same for every scenario, with noisier lidars (HARD_LIDAR).
+    """
+    _check_choices("localizer", localizers, LOCALIZERS)
+    _check_choices("controller", controllers_, tuple(CONTROLLER_SPECS))
+    _check_choices("scenario", scenarios, dock_env.SCENARIOS)
+    _check_choices("condition", [condition], CONDITIONS)
+    if not (isinstance(reps, int) and reps >= 1):
+        raise ValueError(f"reps must be an int >= 1, got {reps!r}")
+    if condition == "paper":
+        offsets = list(PAPER_START_OFFSETS[: starts or len(PAPER_START_OFFSETS)])
+    else:
+        rng = np.random.default_rng(np.random.SeedSequence(base_seed, spawn_key=(_name_key("hard-starts"),)))
+        y_max, yaw_max = HARD_OFFSET_LIMITS
+        offsets = [(float(rng.uniform(-y_max, y_max)), float(rng.uniform(-yaw_max, yaw_max)))
+                   for _ in range(starts or 3)]
+    return [TrialSpec(condition, scenario, loc, ctrl, k, y, yaw, rep,
+                      trial_seed(base_seed, condition, scenario, k, rep))
+            for scenario in scenarios for k, (y, yaw) in enumerate(offsets) for rep in range(reps)
+            for loc in localizers for ctrl in controllers_]
+
+
+def make_env(spec: TrialSpec):
+    lidar = LidarSpec(**HARD_LIDAR) if spec.condition == "hard" else LidarSpec()
+    return gym.make("CartDock-v0", scenario=spec.scenario, localizer=spec.localizer, lidar=lidar)
+
+
+def _jitter(errors: np.ndarray) -> float:
+    finite = errors[np.isfinite(errors)]
+    return float(np.std(finite)) if len(finite) > 1 else float("nan")
+
+
+def run_one(spec: TrialSpec) -> dict:
+    """Run one trial; return its CSV row and its trajectory (true pose in S, estimate in S)."""
+    env = make_env(spec)
+    controller = controllers.make(**CONTROLLER_SPECS[spec.controller])
+    result = controllers.run_trial(env, controller, seed=spec.seed, start_offset=(spec.start_y, spec.start_yaw))
+    env.close()
+    x_err, y_err, yaw_err = result.stop_errors
+    est_err, belief_err = result.estimate_errors, result.belief_errors
+    finite_ms = result.loc_ms[1:][result.loc_ms[1:] > 0]
+    row = {
+        "trial_id": spec.trial_id, "condition": spec.condition, "scenario": spec.scenario,
+        "localizer": spec.localizer, "controller": spec.controller,
+        "start_y_mm": round(spec.start_y * 1000, 6), "start_yaw_deg": round(math.degrees(spec.start_yaw), 6),
+        "rep": spec.rep, "seed": spec.seed, "success": result.success, "collided": result.collided,
+        "final_phase": result.final_phase, "x_err_mm": x_err * 1000, "y_err_mm": y_err * 1000,
+        "yaw_err_deg": math.degrees(yaw_err), "steps": result.steps,
+        "time_to_stop_s": result.steps * env.unwrapped.dt if result.terminated else float("nan"),
+        "est_rate": float(np.mean(np.isfinite(result.raw_estimates[:, 0]))),
+        "est_y_jitter_mm": _jitter(est_err[:, 1]) * 1000, "est_yaw_jitter_deg": math.degrees(_jitter(est_err[:, 2])),
+        "belief_y_jitter_mm": _jitter(belief_err[:, 1]) * 1000,
+        "belief_yaw_jitter_deg": math.degrees(_jitter(belief_err[:, 2])),
+        "loc_ms_median": float(np.median(finite_ms)) if len(finite_ms) else 0.0,
+    }
+    estimate_in_s = _estimates_in_stop(result.raw_estimates)
+    trajectory = {
+        "t_s": result.times.tolist(), "x_mm": (result.truth_in_stop[:, 0] * 1000).tolist(),
+        "y_mm": (result.truth_in_stop[:, 1] * 1000).tolist(),
+        "yaw_deg": np.degrees(result.truth_in_stop[:, 2]).tolist(),
+        "est_x_mm": (estimate_in_s[:, 0] * 1000).tolist(), "est_y_mm": (estimate_in_s[:, 1] * 1000).tolist(),
+        "est_yaw_deg": np.degrees(estimate_in_s[:, 2]).tolist(),
+    }
+    return {"spec": asdict(spec), "row": row, "trajectory": trajectory}
+
+
+def _estimates_in_stop(cart_in_robot: np.ndarray) -> np.ndarray:
+    """Robot pose in S implied by each C-in-R estimate (NaN rows stay NaN)."""
+    stop = dock_env.TaskSpec().stop_distance
+    out = np.full_like(cart_in_robot, np.nan)
+    for i, (x, y, yaw) in enumerate(cart_in_robot):
+        if np.isfinite(x):
+            pose = robot_in_stop(dock_env.Pose2D(x, y, yaw), stop)
+            out[i] = (pose.x, pose.y, pose.yaw)
+    return out
+
+
+def _trial_path(out: Path, trial_id: str) -> Path:
+    return out / "trials" / f"{trial_id}.json"
+
+
+def _save_trial(out: Path, record: dict) -> None:
+    write_atomic(_trial_path(out, record["row"]["trial_id"]), json.dumps(record, allow_nan=True))
+
+
+def run_trials(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, progress: bool = True) -> pd.DataFrame:
+    """Run every spec not finished yet in ``out``; rebuild and return the trials table."""
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
+    out = Path(out)
+    todo = [s for s in specs if not _trial_path(out, s.trial_id).exists()]
+    bar = _progress(len(specs), len(specs) - len(todo), progress)
+    if jobs == 1 or len(todo) <= 1:
+        for spec in todo:
+            _save_trial(out, run_one(spec))
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for record in pool.map(run_one, todo, chunksize=1):
+                _save_trial(out, record)
+                bar.update(1)
+    bar.close()
+    return write_tables(out, [s.trial_id for s in specs])
+
+
+def _progress(total: int, done: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=done, desc="trials", unit="trial", disable=not enabled, leave=False)
+
+
+def load_records(out: Path, trial_ids: Sequence[str]) -> list[dict]:
+    return [json.loads(_trial_path(out, t).read_text()) for t in sorted(trial_ids)]
+
+
+def write_tables(out: str | Path, trial_ids: Sequence[str]) -> pd.DataFrame:
+    """trials.csv and trajectories.csv from the per-trial files, sorted by trial id."""
+    out = Path(out)
+    records = load_records(out, trial_ids)
+    trials = pd.DataFrame([r["row"] for r in records], columns=TRIAL_COLUMNS)
+    frames = []
+    for r in records:
+        traj = pd.DataFrame(r["trajectory"])
+        for key in ("trial_id", "scenario", "localizer", "controller"):
+            traj[key] = r["row"][key]
+        frames.append(traj)
+    trajectories = pd.concat(frames, ignore_index=True)[TRAJECTORY_COLUMNS] if frames else \
+        pd.DataFrame(columns=TRAJECTORY_COLUMNS)
+    write_atomic(out / "trials.csv", trials.to_csv(index=False, float_format="%.6g"))
+    write_atomic(out / "trajectories.csv", trajectories.to_csv(index=False, float_format="%.6g"))
+    return trials
