@@ -60,8 +60,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
-import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -76,6 +74,7 @@ from statsmodels.stats.anova import anova_lm
 from statsmodels.stats.multitest import multipletests
 
 from experiments import paper_reference as paper
+from experiments.io import write_atomic
 
 REQUIRED_COLUMNS: tuple[str, ...] = ("scenario", "localizer", "success", "x_err_mm", "y_err_mm", "yaw_err_deg")
 ERROR_COLUMNS: tuple[str, ...] = paper.ERROR_COLUMNS
@@ -139,11 +138,13 @@ def _order(values: Iterable[Any], preferred: Sequence[str]) -> list[str]:
     return first + [v for v in vals if v.lower() not in pref]
 
 
-def _ordered_methods(values: Iterable[Any]) -> list[str]:
+def ordered_methods(values: Iterable[Any]) -> list[str]:
+    """Unique method labels: gr, cl first, the rest sorted."""
     return _order(values, [a.lower() for a in paper.ALGORITHMS])
 
 
-def _ordered_scenarios(values: Iterable[Any]) -> list[str]:
+def ordered_scenarios(values: Iterable[Any]) -> list[str]:
+    """Unique scenarios: the paper's SC, SW, DC, TW first, the rest sorted."""
     return _order(values, paper.SCENARIOS)
 
 
@@ -244,10 +245,10 @@ def success_rate(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
     """``{method: {scenario: fraction of successful trials}}`` (only cells that have trials)."""
     df = _frame(trials)
     out: dict[str, dict[str, float]] = {}
-    for m in _ordered_methods(df["method"]):
+    for m in ordered_methods(df["method"]):
         sub = df[df["method"] == m]
         out[m] = {s: float(sub.loc[sub["scenario"] == s, "success"].mean())
-                  for s in _ordered_scenarios(sub["scenario"])}
+                  for s in ordered_scenarios(sub["scenario"])}
     return out
 
 
@@ -255,10 +256,10 @@ def success_counts(trials: pd.DataFrame) -> dict[str, dict[str, dict[str, int]]]
     """``{method: {scenario: {"success": k, "n": n}}}``."""
     df = _frame(trials)
     out: dict[str, dict[str, dict[str, int]]] = {}
-    for m in _ordered_methods(df["method"]):
+    for m in ordered_methods(df["method"]):
         sub = df[df["method"] == m]
         out[m] = {}
-        for s in _ordered_scenarios(sub["scenario"]):
+        for s in ordered_scenarios(sub["scenario"]):
             cell = sub.loc[sub["scenario"] == s, "success"]
             out[m][s] = {"success": int(cell.sum()), "n": int(len(cell))}
     return out
@@ -282,10 +283,10 @@ def error_summary(trials: pd.DataFrame) -> dict[str, Any]:
     for err in ERROR_COLUMNS:
         data, dropped = _error_data(df, err, None)
         per: dict[str, Any] = {}
-        for m in _ordered_methods(df["method"]):
+        for m in ordered_methods(df["method"]):
             dm = data[data["method"] == m]
             per[m] = {s: _describe(dm.loc[dm["scenario"] == s, "value"].to_numpy())
-                      for s in _ordered_scenarios(df.loc[df["method"] == m, "scenario"])}
+                      for s in ordered_scenarios(df.loc[df["method"] == m, "scenario"])}
             per[m]["all"] = _describe(dm["value"].to_numpy())
         out[err] = {"dropped_nonfinite": dropped, "by_method": per}
     return out
@@ -295,7 +296,7 @@ def accuracy(trials: pd.DataFrame) -> dict[str, Any]:
     """Largest |error| per method, over all trials and over successful ones (the paper's +- bound)."""
     df = _frame(trials)
     out: dict[str, Any] = {}
-    for m in _ordered_methods(df["method"]):
+    for m in ordered_methods(df["method"]):
         sub = df[df["method"] == m]
         out[m] = {}
         for key, rows in (("all", sub), ("successful", sub[sub["success"]])):
@@ -317,7 +318,7 @@ def timing(trials: pd.DataFrame) -> dict[str, Any]:
     if "loc_ms_median" not in df.columns:
         return {"reason": "no loc_ms_median column"}
     out: dict[str, Any] = {}
-    for m in _ordered_methods(df["method"]):
+    for m in ordered_methods(df["method"]):
         v = df.loc[df["method"] == m, "loc_ms_median"].to_numpy(dtype=float)
         v = v[np.isfinite(v)]
         out[m] = {"median_ms": float(np.median(v)) if v.size else None, "n": int(v.size)}
@@ -332,7 +333,7 @@ def error_reduction(trials: pd.DataFrame, method: str = "gr", baseline: str = "c
     ``overall``: mean of the per-type headline values (and of the pooled values). Fractions, not %.
     """
     df = _frame(trials)
-    methods = _ordered_methods(df["method"])
+    methods = ordered_methods(df["method"])
     m_lab, b_lab = _find(methods, method), _find(methods, baseline)
     if m_lab is None or b_lab is None:
         absent = [n for n, lab in ((method, m_lab), (baseline, b_lab)) if lab is None]
@@ -344,7 +345,7 @@ def error_reduction(trials: pd.DataFrame, method: str = "gr", baseline: str = "c
     for err in ERROR_COLUMNS:
         data, _ = _error_data(df, err, [m_lab, b_lab])
         per: dict[str, Any] = {}
-        for s in _ordered_scenarios(data["scenario"]):
+        for s in ordered_scenarios(data["scenario"]):
             a = data.loc[(data["method"] == m_lab) & (data["scenario"] == s), "value"].abs()
             b = data.loc[(data["method"] == b_lab) & (data["scenario"] == s), "value"].abs()
             per[s] = _reduction(a.to_numpy(), b.to_numpy())
@@ -483,7 +484,7 @@ class _Design:
 
 
 def _design(df: pd.DataFrame, error: str, methods: Sequence[str] | None, absolute: bool = False) -> _Design:
-    all_methods = _ordered_methods(df["method"])
+    all_methods = ordered_methods(df["method"])
     chosen = default_anova_methods(all_methods) if methods is None else [m for m in methods if m in all_methods]
     notes: list[str] = []
     unknown = [] if methods is None else [m for m in methods if m not in all_methods]
@@ -496,7 +497,7 @@ def _design(df: pd.DataFrame, error: str, methods: Sequence[str] | None, absolut
     if dropped:
         notes.append(f"{dropped} trial(s) with a non-finite {error} left out")
     methods_present = [m for m in chosen if (data["method"] == m).any()]
-    scen = _ordered_scenarios(data["scenario"])
+    scen = ordered_scenarios(data["scenario"])
     if len(methods_present) >= 2:
         complete = [s for s in scen if all(((data["method"] == m) & (data["scenario"] == s)).any()
                                            for m in methods_present)]
@@ -696,8 +697,8 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
     df = _frame(trials)
     out: dict[str, Any] = {
         "n_trials": int(len(df)),
-        "methods": _ordered_methods(df["method"]),
-        "scenarios": _ordered_scenarios(df["scenario"]),
+        "methods": ordered_methods(df["method"]),
+        "scenarios": ordered_scenarios(df["scenario"]),
         "success_rate": success_rate(df),
         "success_counts": success_counts(df),
         "errors": error_summary(df),
@@ -868,31 +869,14 @@ def format_comparison(summary: dict[str, Any]) -> str:
 # results files
 # ----------------------------------------------------------------------------------------------
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write ``data`` to a temporary file beside ``path`` and ``os.replace`` it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def write_summary_json(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+def write_summary_json(summary: dict[str, Any], path: str | Path) -> Path:
     """Write ``summary`` as strict JSON (no NaN) atomically; returns the path."""
     text = json.dumps(_jsonable(summary), indent=2, allow_nan=False)
-    return atomic_write_bytes(path, (text + "\n").encode())
+    return write_atomic(path, text + "\n")
 
 
 __all__ = ["ALPHA", "ANOVA_TYP", "ERROR_COLUMNS", "LEVENE_CENTER", "P_ADJUST", "REQUIRED_COLUMNS", "accuracy",
-           "assumption_checks", "atomic_write_bytes", "comparison_rows", "default_anova_methods", "error_reduction",
-           "error_summary", "format_comparison", "levene", "method_labels", "pairwise_table", "shapiro",
-           "simple_main_effects", "stars", "success_counts", "success_rate", "summarize", "timing",
+           "assumption_checks", "comparison_rows", "default_anova_methods", "error_reduction", "error_summary",
+           "format_comparison", "levene", "method_labels", "ordered_methods", "ordered_scenarios", "pairwise_table",
+           "shapiro", "simple_main_effects", "stars", "success_counts", "success_rate", "summarize", "timing",
            "two_way_anova", "validate_trials", "write_summary_json"]
