@@ -7,12 +7,14 @@ The hit o + t d = p + u e solves, with cross(a, b) = a_x b_y - a_y b_x,
     t_ij   = cross(p_j - o_i, e_j) / den_ij      (range along the ray, t > 0)
     u_ij   = cross(p_j - o_i, d_i) / den_ij      (position on the segment, 0 <= u <= 1)
 
-Expanding the crosses, every (rays x segments) term is a product of a fixed (rays x 2) matrix
-and a (2 x segments) matrix, so one scan is a handful of BLAS products and no Python loop:
-den = D @ [e_y; -e_x], cross(p - o, e) = cross(p, e) - O @ [e_y; -e_x],
-cross(p - o, d) = D @ [-p_y; p_x] - cross(o, d). Casting happens in frame R, where the beams'
-origins O and directions D never change, so only the segments are moved each step.
-Segments whose outward normal faces away from every lidar cannot be a first hit and are culled.
+`cast_rays` evaluates every (ray, segment) pair with a few BLAS products; it serves arbitrary
+rays (the body's self-occlusion mask is computed once with it). Scans use `cast_fan`, which
+exploits that a unit's beams are evenly spaced: a segment that faces the unit subtends less than
+pi, so the beams that can meet it are one contiguous index range [k0, k1] found in closed form
+from its endpoints' bearings. Only those (beam, segment) pairs are tested, a few per beam
+instead of one per segment, and the nearest hit per beam is a `np.minimum.at` reduction.
+Casting happens in frame R, where the beams never move; only the segments are transformed.
+Edges whose outward normal faces away from a unit cannot be its first hit and are culled.
 """
 
 from __future__ import annotations
@@ -58,16 +60,49 @@ def cast_rays(origins: np.ndarray, directions: np.ndarray, starts: np.ndarray,
     return ranges, np.where(np.isfinite(ranges), index, -1)
 
 
-def facing_segments(origins: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Mask of counter-clockwise outline edges whose outside faces at least one origin.
+def cast_fan(origin: np.ndarray, yaw0: float, n_beams: int, starts: np.ndarray,
+             ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First hits of the ``n_beams`` beams at bearings yaw0 + k 2 pi / n_beams from ``origin``.
 
-    The outward normal of a CCW edge e is (e_y, -e_x); the edge faces o when
-    cross(e, o - p) < 0, i.e. o lies on its right-hand (outer) side.
+    ``starts``/``ends``: counter-clockwise outline edges (M, 2). The outward normal of edge
+    e = q - p is (e_y, -e_x), so it faces the origin when cross(e, o - p) < 0. With bearings
+    a_p, a_q of its endpoints relative to yaw0, it spans the counter-clockwise arc from
+    a_start (the endpoint with cross(p - o, q - o) > 0 first) over width (a_end - a_start) mod 2 pi;
+    beams k0 = floor(a_start / step) .. floor((a_start + width) / step) + 1 are tested (one spare
+    on each side against rounding; the exact u-test decides). Returns (ranges, segment index) as
+    `cast_rays` does.
     """
+    step = 2.0 * math.pi / n_beams
+    ranges = np.full(n_beams, np.inf)
+    index = np.full(n_beams, -1)
+    rel_p, rel_q = starts - origin, ends - origin
     edges = ends - starts
-    side = edges[None, :, 0] * (origins[:, None, 1] - starts[None, :, 1]) - \
-        edges[None, :, 1] * (origins[:, None, 0] - starts[None, :, 0])
-    return np.any(side < 0.0, axis=0)
+    facing = np.flatnonzero(cross2(edges, -rel_p) < 0.0)
+    if len(facing) == 0:
+        return ranges, index
+    rel_p, rel_q, edges = rel_p[facing], rel_q[facing], edges[facing]
+    bearing_p = (np.arctan2(rel_p[:, 1], rel_p[:, 0]) - yaw0) % (2.0 * math.pi)
+    bearing_q = (np.arctan2(rel_q[:, 1], rel_q[:, 0]) - yaw0) % (2.0 * math.pi)
+    ccw = cross2(rel_p, rel_q) > 0.0
+    arc_start = np.where(ccw, bearing_p, bearing_q)
+    width = (np.where(ccw, bearing_q, bearing_p) - arc_start) % (2.0 * math.pi)
+    k0 = np.floor(arc_start / step).astype(np.int64)
+    count = np.floor((arc_start + width) / step).astype(np.int64) - k0 + 2
+    seg = np.repeat(np.arange(len(k0)), count)
+    offset = np.arange(len(seg)) - np.repeat(np.cumsum(count) - count, count)
+    beam = (k0[seg] + offset) % n_beams
+    bearing = yaw0 + beam * step
+    dx, dy = np.cos(bearing), np.sin(bearing)
+    e, w = edges[seg], rel_p[seg]
+    den = dx * e[:, 1] - dy * e[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / den
+        u = (w[:, 0] * dy - w[:, 1] * dx) / den
+    ok = (np.abs(den) > _EPS) & (t > _EPS) & (u >= 0.0) & (u <= 1.0)
+    np.minimum.at(ranges, beam[ok], t[ok])
+    nearest = ok & (t == ranges[beam])
+    index[beam[nearest]] = facing[seg[nearest]]
+    return ranges, index
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,10 +134,6 @@ class LidarArray:
         body = np.array(robot.outline)
         body_hits, _ = cast_rays(self.origins, self.directions, body, np.roll(body, -1, axis=0))
         self.visible = ~np.isfinite(body_hits)  # beams not blocked by the robot's own body
-        self._vis_origins = self.origins[self.visible]
-        self._vis_directions = self.directions[self.visible]
-        self._vis_index = np.flatnonzero(self.visible)
-        self._mount_origins = np.array([(m.x, m.y) for m in spec.mounts])
         self._cos_max_incidence = math.cos(spec.max_incidence)
 
     @property
@@ -116,12 +147,11 @@ class LidarArray:
         """
         inv = _world_to_robot(robot_pose)
         s_r, e_r = starts @ inv[0] + inv[1], ends @ inv[0] + inv[1]
-        keep = np.flatnonzero(facing_segments(self._mount_origins, s_r, e_r))
-        ranges = np.full(self.n_rays, np.inf)
-        index = np.full(self.n_rays, -1)
-        r_vis, i_vis = cast_rays(self._vis_origins, self._vis_directions, s_r[keep], e_r[keep])
-        ranges[self._vis_index] = r_vis
-        index[self._vis_index] = np.where(i_vis >= 0, keep[np.maximum(i_vis, 0)], -1)
+        fans = [cast_fan(np.array((m.x, m.y)), m.yaw, self.spec.n_beams, s_r, e_r) for m in self.spec.mounts]
+        ranges = np.concatenate([f[0] for f in fans])
+        index = np.concatenate([f[1] for f in fans])
+        ranges[~self.visible] = np.inf
+        index[~self.visible] = -1
         return ranges, index, s_r, e_r
 
     def scan(self, robot_pose: Pose2D, starts: np.ndarray, ends: np.ndarray,
@@ -129,20 +159,20 @@ class LidarArray:
         """A noisy scan: Gaussian range noise, random and grazing-angle dropouts, range limits."""
         spec = self.spec
         ranges, index, s_r, e_r = self.true_ranges(robot_pose, starts, ends)
-        hit = index >= 0
-        edges = (e_r - s_r)[np.maximum(index, 0)]
-        lengths = np.hypot(edges[:, 0], edges[:, 1])
-        cos_incidence = np.abs(cross2(self.directions, edges)) / np.maximum(lengths, _EPS)
-        true_range = np.where(hit, ranges, 0.0)
-        sigma = spec.range_sigma + spec.range_sigma_per_m * true_range
-        measured = true_range + rng.standard_normal(self.n_rays) * sigma
-        dropped = rng.random(self.n_rays) < spec.dropout
-        valid = hit & ~dropped & (cos_incidence >= self._cos_max_incidence)
+        beams = np.flatnonzero(index >= 0)
+        edges = (e_r - s_r)[index[beams]]
+        directions = self.directions[beams]
+        cos_incidence = np.abs(cross2(directions, edges)) / np.hypot(edges[:, 0], edges[:, 1])
+        true_range = ranges[beams]
+        measured = true_range + rng.standard_normal(len(beams)) * (
+            spec.range_sigma + spec.range_sigma_per_m * true_range)
+        valid = (rng.random(len(beams)) >= spec.dropout) & (cos_incidence >= self._cos_max_incidence)
         valid &= (measured >= spec.range_min) & (measured <= spec.range_max)
-        measured = np.where(valid, measured, np.inf)
-        beams = np.flatnonzero(valid)
-        points = self.origins[beams] + measured[beams, None] * self.directions[beams]
-        return LidarScan(measured.reshape(len(spec.mounts), spec.n_beams), points, beams)
+        beams, measured = beams[valid], measured[valid]
+        all_ranges = np.full(self.n_rays, np.inf)
+        all_ranges[beams] = measured
+        points = self.origins[beams] + measured[:, None] * directions[valid]
+        return LidarScan(all_ranges.reshape(len(spec.mounts), spec.n_beams), points, beams)
 
 
 def _world_to_robot(robot_pose: Pose2D) -> tuple[np.ndarray, np.ndarray]:
