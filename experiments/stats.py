@@ -2,7 +2,8 @@
 
 Input: a pandas DataFrame with one row per trial (``DIR/trials.csv``). Required columns
 (:data:`REQUIRED_COLUMNS`): ``scenario, localizer, success, x_err_mm, y_err_mm, yaw_err_deg``;
-optional: ``controller`` (to tell apart e.g. GR+PID from GR+EKF) and ``loc_ms_median`` (timing).
+optional: ``controller`` (to tell apart e.g. GR+PID from GR+EKF), ``loc_ms_median`` (timing) and
+``condition`` (one value per analysed table; :func:`split_conditions` splits a mixed one).
 Errors are the robot's signed pose in the stop frame S when it stops. Every trial with a finite
 error enters the error statistics, failed ones included (as in the paper: CL fails all of SW, DC
 and TW, yet its errors there are in the ANOVA and in Fig. 11).
@@ -159,13 +160,18 @@ def _find(labels: Sequence[str], name: str) -> str | None:
 def validate_trials(trials: pd.DataFrame, required: Sequence[str] = REQUIRED_COLUMNS) -> pd.DataFrame:
     """Check ``trials`` and return a normalised copy (string factors, boolean success, float errors).
 
-    Raises ValueError naming any missing columns, or a ``success`` column that is not boolean-like.
+    Raises ValueError naming any missing columns, for a ``success`` column that is not boolean-like,
+    and for a table mixing several ``condition`` values (see :func:`split_conditions`).
     """
     if not isinstance(trials, pd.DataFrame):
         raise ValueError(f"trials must be a pandas DataFrame, got {type(trials).__name__}")
     missing = [c for c in required if c not in trials.columns]
     if missing:
         raise ValueError(f"trials table is missing required column(s): {', '.join(missing)}")
+    if "condition" in trials.columns and trials["condition"].nunique(dropna=False) > 1:
+        conds = ", ".join(sorted(str(c) for c in trials["condition"].unique()))
+        raise ValueError(f"trials hold several conditions ({conds}); analyse one at a time, "
+                         "e.g. with split_conditions(trials)")
     df = trials.copy()
     for col in ("scenario", "localizer", "controller"):
         if col in df.columns:
@@ -178,6 +184,13 @@ def validate_trials(trials: pd.DataFrame, required: Sequence[str] = REQUIRED_COL
         if col in df.columns:
             df[col] = pd.to_numeric(df[col], errors="coerce").astype(float)
     return df
+
+
+def split_conditions(trials: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """``{condition: rows}`` for a table with a ``condition`` column ("paper", "hard"), else ``{"": trials}``."""
+    if "condition" not in trials.columns:
+        return {"": trials}
+    return {str(c): g.reset_index(drop=True) for c, g in trials.groupby(trials["condition"].astype(str), sort=True)}
 
 
 def _as_bool(s: pd.Series, name: str) -> pd.Series:
@@ -878,5 +891,5 @@ def write_summary_json(summary: dict[str, Any], path: str | Path) -> Path:
 __all__ = ["ALPHA", "ANOVA_TYP", "ERROR_COLUMNS", "LEVENE_CENTER", "P_ADJUST", "REQUIRED_COLUMNS", "accuracy",
            "assumption_checks", "comparison_rows", "default_anova_methods", "error_reduction", "error_summary",
            "format_comparison", "levene", "method_labels", "ordered_methods", "ordered_scenarios", "pairwise_table",
-           "shapiro", "simple_main_effects", "stars", "success_counts", "success_rate", "summarize", "timing",
-           "two_way_anova", "validate_trials", "write_summary_json"]
+           "shapiro", "simple_main_effects", "split_conditions", "stars", "success_counts", "success_rate",
+           "summarize", "timing", "two_way_anova", "validate_trials", "write_summary_json"]
