@@ -1,0 +1,131 @@
+"""CL, the paper's clustering baseline (IV-B, Fig. 5): DBSCAN -> line modelling -> cart estimation.
+
+1. Clustering: DBSCAN (scikit-learn) with eps = gap_max (paper: 30 cm, the largest gap between
+   points of one rail seen at an angle) groups the scan; of the clusters with at least
+   ``min_cluster_size`` points, the two with the highest point density are cluster_L and cluster_R,
+   left being the one with the larger mean y. The paper does not define density; it is read here
+   as the number of points of the cluster (DBSCAN clusters are density-connected sets, and the
+   paper's reason for the rule, "their proximity to the robot", is a point count argument).
+2. Line modelling: ordinary least squares y = m x + c on each cluster (frame R, x forward),
+       m = cov(x, y) / var(x),   c = y_bar - m x_bar,
+   then the Average Regression m_mean = (m_L + m_R) / 2, c_mean = (c_L + c_R) / 2.
+3. Cart estimation: theta = atan(m_mean); x_mean = (x_L,max + x_R,max) / 2, the mean of the
+   clusters' largest x ("vertical coordinates of the farthest points"); y_mean = m_mean x_mean +
+   c_mean. That is the rails' end frame A_robot^end = (x_mean, y_mean, theta); the pin lies
+   l/2 - x_off before the end along the rails and y_off beside it: C = end (+) (x_off - l/2, y_off).
+
+Known failure modes, kept on purpose (paper VI-A): a wall within eps of a leg merges with the
+rail's cluster (cluster merging); a wall or a neighbouring cart with more points than a rail is
+selected instead (cluster swapping); the leg's points tilt each rail's regression line, which the
+average cancels only when both L's are seen alike (the L-shape bias). CL gives no covariance:
+its errors are biases of the model, not noise a regression variance would describe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.cluster import DBSCAN
+
+from dock_env.geometry import Pose2D, compose
+from dock_env.localization import CartEstimate
+from dock_env.specs import CartSpec
+from localizers.common import check_params, clean_points, positive, positive_int
+
+
+@dataclass(frozen=True)
+class CLParams:
+    """CL settings; gap_max is the paper's, the others are assumed."""
+
+    gap_max: float = 0.30  # m, DBSCAN eps (paper: 30 cm)
+    min_samples: int = 3  # DBSCAN core-point neighbourhood size (assumed)
+    min_cluster_size: int = 5  # smaller clusters are never rails (assumed)
+    max_range: float = 6.0  # m, points farther from the robot are ignored (assumed)
+    max_points: int = 4000  # larger scans are thinned by a regular stride (bounds DBSCAN's memory)
+
+    def __post_init__(self) -> None:
+        check_params(self, {
+            "gap_max": ("> 0", positive), "min_samples": ("an int >= 1", positive_int),
+            "min_cluster_size": ("an int >= 2", lambda v: positive_int(v) and v >= 2),
+            "max_range": ("> 0", positive), "max_points": ("an int >= 2", lambda v: positive_int(v) and v >= 2),
+        })
+
+
+def cluster_points(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """DBSCAN labels (N,), -1 for noise."""
+    return DBSCAN(eps=eps, min_samples=min_samples).fit_predict(points)
+
+
+def select_clusters(points: np.ndarray, labels: np.ndarray, min_size: int) -> tuple[int, int] | None:
+    """(left, right) labels of the two largest clusters of at least ``min_size`` points, or None."""
+    ids, counts = np.unique(labels[labels >= 0], return_counts=True)
+    big = counts >= min_size
+    ids, counts = ids[big], counts[big]
+    if len(ids) < 2:
+        return None
+    a, b = ids[np.argsort(-counts, kind="stable")[:2]]
+    mean_y = [points[labels == k, 1].mean() for k in (a, b)]
+    return (int(a), int(b)) if mean_y[0] >= mean_y[1] else (int(b), int(a))
+
+
+def fit_line(points: np.ndarray) -> tuple[float, float] | None:
+    """Least-squares (m, c) of y = m x + c, or None if the points have no spread in x."""
+    x, y = points[:, 0], points[:, 1]
+    dx = x - x.mean()
+    sxx = float(dx @ dx)
+    if sxx <= 1e-12 * max(len(x), 1):
+        return None
+    m = float(dx @ (y - y.mean())) / sxx
+    return m, float(y.mean() - m * x.mean())
+
+
+def cart_from_lines(m_mean: float, c_mean: float, x_far: tuple[float, float], cart: CartSpec) -> Pose2D:
+    """The pin frame C in R from the mean regression line and the clusters' largest x."""
+    x_mean = 0.5 * (x_far[0] + x_far[1])
+    end = Pose2D(x_mean, m_mean * x_mean + c_mean, math.atan(m_mean))
+    return compose(end, Pose2D(cart.goal_offset[0] - cart.rail_length / 2, cart.goal_offset[1], 0.0))
+
+
+class CLLocalizer:
+    """Clustering localizer (paper IV-B); ``estimate(points) -> CartEstimate | None``.
+
+    ``debug``: ``labels`` (N,) DBSCAN labels of ``points`` (the cleaned scan, metres), ``selected``
+    (left, right) labels, ``lines`` (3, 2, 2) the left, right and mean regression lines drawn over
+    the clusters' x spans, ``slopes``/``intercepts`` (m_L, m_R, m_mean) and (c_L, c_R, c_mean).
+    """
+
+    name = "cl"
+
+    def __init__(self, cart: CartSpec | None = None, params: CLParams | None = None):
+        self.cart = cart or CartSpec()
+        self.params = params or CLParams()
+
+    def reset(self) -> None:
+        """CL keeps no state between scans."""
+
+    def estimate(self, points) -> CartEstimate | None:
+        p = self.params
+        pts = clean_points(points, p.max_range, p.max_points)
+        if len(pts) < 2 * p.min_cluster_size:
+            return None
+        labels = cluster_points(pts, p.gap_max, p.min_samples)
+        selected = select_clusters(pts, labels, p.min_cluster_size)
+        if selected is None:
+            return None
+        clusters = [pts[labels == k] for k in selected]
+        fits = [fit_line(c) for c in clusters]
+        if fits[0] is None or fits[1] is None:
+            return None
+        (m_l, c_l), (m_r, c_r) = fits
+        m_mean, c_mean = 0.5 * (m_l + m_r), 0.5 * (c_l + c_r)
+        x_far = (float(clusters[0][:, 0].max()), float(clusters[1][:, 0].max()))
+        pose = cart_from_lines(m_mean, c_mean, x_far, self.cart)
+        spans = [(c[:, 0].min(), c[:, 0].max()) for c in clusters]
+        spans.append((min(s[0] for s in spans), max(x_far)))
+        lines = np.array([[(x0, m * x0 + c), (x1, m * x1 + c)]
+                          for (x0, x1), m, c in zip(spans, (m_l, m_r, m_mean), (c_l, c_r, c_mean), strict=True)])
+        debug = {"points": pts, "labels": labels, "selected": selected, "lines": lines,
+                 "slopes": (m_l, m_r, m_mean), "intercepts": (c_l, c_r, c_mean)}
+        return CartEstimate(pose, None, debug)

@@ -1,0 +1,83 @@
+"""GR step 4, Cart Estimation (paper IV-C-3): a RANSAC rigid fit and the pixel-to-metre map.
+
+Rigid fit (2D Kabsch/Umeyama without scale). For correspondences p_k -> q_k with weights w_k,
+centroids p_bar, q_bar and centred a_k = p_k - p_bar, b_k = q_k - q_bar, the rotation minimising
+sum w_k |R a_k - b_k|^2 is
+
+    theta = atan2( sum w_k (a_k x b_k), sum w_k (a_k . b_k) ),    t = q_bar - R(theta) p_bar.
+
+The paper's "Affine Transformation" is meant to be rigid ("without introducing scaling"), so no
+scale is estimated at all (OpenCV's estimateAffinePartial2D would add one).
+
+RANSAC: every hypothesis comes from two correspondences (the minimal sample for SE(2)); with at
+most ``max_hypotheses`` possible pairs all of them are tried (deterministic), otherwise that many
+are drawn from ``rng``. The hypothesis with the most inliers (|R p + t - q| <= threshold; ties go
+to the smaller squared residual) wins, and the final transform is the Kabsch fit on its inliers.
+
+Pixel to Cartesian: with M_ref and M_act the metres -> pixels maps of the reference grid (frame C)
+and the scan grid (frame R), a pixel transform A_px (reference pixels -> scan pixels) is the
+metric transform T_robot_cart = M_act^-1 A_px M_ref.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from localizers.gr.pcpp import PixelGrid
+
+
+def rigid_matrix(theta, tx, ty) -> np.ndarray:
+    """3x3 homogeneous rigid transforms, stacked over the leading axes of the arguments."""
+    c, s = np.cos(theta), np.sin(theta)
+    zero, one = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([c, -s, tx], -1), np.stack([s, c, ty], -1), np.stack([zero, zero, one], -1)], -2)
+
+
+def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """The 3x3 rigid transform T minimising the weighted squared distances |T src_k - dst_k|^2."""
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    p_bar, q_bar = w @ src, w @ dst
+    a, b = src - p_bar, dst - q_bar
+    theta = np.arctan2(w @ (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), w @ np.einsum("ij,ij->i", a, b))
+    c, s = np.cos(theta), np.sin(theta)
+    t = q_bar - np.array([c * p_bar[0] - s * p_bar[1], s * p_bar[0] + c * p_bar[1]])
+    return rigid_matrix(theta, t[0], t[1])
+
+
+def _two_point_hypotheses(src: np.ndarray, dst: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(H, 3, 3) rigid transforms mapping src[i] -> dst[i] exactly and src[j] -> dst[j] in direction."""
+    ds, dd = src[j] - src[i], dst[j] - dst[i]
+    theta = np.arctan2(dd[:, 1], dd[:, 0]) - np.arctan2(ds[:, 1], ds[:, 0])
+    c, s = np.cos(theta), np.sin(theta)
+    mid_s, mid_d = (src[i] + src[j]) / 2, (dst[i] + dst[j]) / 2
+    tx = mid_d[:, 0] - (c * mid_s[:, 0] - s * mid_s[:, 1])
+    ty = mid_d[:, 1] - (s * mid_s[:, 0] + c * mid_s[:, 1])
+    return rigid_matrix(theta, tx, ty)
+
+
+def ransac_rigid(src: np.ndarray, dst: np.ndarray, threshold: float, max_hypotheses: int,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+    """(T, inlier mask) of the RANSAC rigid fit src -> dst, or None with fewer than 2 usable points."""
+    n = len(src)
+    if n < 2:
+        return None
+    i, j = np.triu_indices(n, k=1)
+    if len(i) > max_hypotheses:
+        pick = rng.choice(len(i), size=max_hypotheses, replace=False)
+        i, j = i[pick], j[pick]
+    keep = np.linalg.norm(src[j] - src[i], axis=1) > 1e-9
+    if not keep.any():
+        return None
+    hyps = _two_point_hypotheses(src, dst, i[keep], j[keep])
+    mapped = np.einsum("hab,nb->hna", hyps[:, :2, :2], src) + hyps[:, None, :2, 2]
+    sq = np.sum((mapped - dst) ** 2, axis=2)
+    inliers = sq <= threshold * threshold
+    score = inliers.sum(axis=1) - np.where(inliers, sq, 0.0).sum(axis=1) / (threshold * threshold * n + 1.0)
+    best = inliers[int(np.argmax(score))]
+    return kabsch_2d(src[best], dst[best]), best
+
+
+def pixel_to_metric(transform_px: np.ndarray, grid_ref: PixelGrid, grid_act: PixelGrid) -> np.ndarray:
+    """T_robot_cart = M_act^-1 A_px M_ref (see the module docstring)."""
+    return np.linalg.solve(grid_act.matrix, transform_px @ grid_ref.matrix)

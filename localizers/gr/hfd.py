@@ -1,0 +1,152 @@
+"""GR step 2, the Hough-transform-based Feature Detector (paper IV-C-2, Fig. 6b and 7b-d).
+
+All quantities are in pixels of one `PixelGrid`; a line is a (2, 2) array (start, end) of (u, v).
+
+* Hough Transform: ``cv2.HoughLinesP`` keeps segments at least ``h_min`` long (paper: 0.4 l)
+  whose points are at most ``gap_max`` apart (paper: 0.3 l).
+* Orientation: a segment's start is the endpoint nearer the viewpoint (the robot), its end the
+  farther one, so "start" is the rail's mouth end and "end" its back end. HoughLinesP returns the
+  two endpoints in no particular order; the paper does not say how it orders them.
+* Descriptor Combinations: for every pair (i, j), i the longer line with start s_i, unit direction
+  a_i and left normal n_i = (-a_i,y, a_i,x), and j the shorter one,
+      d_start = |n_i . (s_j - s_i)|,   d_end = |n_i . (e_j - s_i)|,
+      theta_diff = angle between the two lines as undirected lines, in [0, pi/2].
+* Geometric Filter: keep a pair when w_min <= d_start, d_end <= w_max, theta_diff <= theta_max
+  (paper: "orientation relationships") and h_min <= |line| <= h_max for both lines (the detected,
+  not yet completed, lengths). The paper filters after completing the rails; the filter reads
+  only descriptors and detected lengths, so filtering first gives the same result with less work.
+* Complete Rails: of the pair, the left line is the one on the left of the longer line's direction.
+  A frame sits at the end (back) point of each line with its x-axis along the line; the primary
+  frame is the one farther along the rails (the mean direction of the pair), the secondary end
+  slides along its own line until its x-coordinate in the primary frame is 0, and both lines are
+  re-grown backward from their ends to the rail length l. The paper says "farther" without a
+  measure; along the rails is what makes the primary frame "better represent the end of the rail".
+  Key points, per pair: (start_L, end_L, start_R, end_R).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class HFDConfig:
+    """HFD thresholds in pixels and radians (see the module docstring)."""
+
+    h_min: float
+    h_max: float
+    gap_max: float
+    w_min: float
+    w_max: float
+    theta_max: float
+    rail_length: float
+    votes: int
+    theta_step: float
+    max_lines: int
+
+
+@dataclass(frozen=True, eq=False)
+class HFDResult:
+    """lines (K, 2, 2); pairs (P, 2) line indices (longer, shorter); descriptors (P, 3);
+    kept (P,) filter mask; keys (Pk, 4, 2) completed key points of the kept pairs and
+    sides (Pk, 2) their (left, right) line indices."""
+
+    lines: np.ndarray
+    pairs: np.ndarray
+    descriptors: np.ndarray
+    kept: np.ndarray
+    keys: np.ndarray
+    sides: np.ndarray
+
+
+def detect_lines(image: np.ndarray, cfg: HFDConfig) -> np.ndarray:
+    """Hough segments of a binary image as (K, 2, 2) float (u, v) endpoints, at most ``max_lines``
+    of them, longest first."""
+    found = cv2.HoughLinesP(image, 1.0, cfg.theta_step, cfg.votes, minLineLength=cfg.h_min,
+                            maxLineGap=cfg.gap_max)
+    if found is None:
+        return np.zeros((0, 2, 2))
+    lines = found.reshape(-1, 2, 2).astype(float)
+    lengths = np.linalg.norm(lines[:, 1] - lines[:, 0], axis=1)
+    return lines[np.argsort(-lengths, kind="stable")[: cfg.max_lines]]
+
+
+def orient_lines(lines: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
+    """Swap endpoints so that each line starts at the endpoint nearer ``viewpoint``."""
+    near = np.linalg.norm(lines - viewpoint, axis=2)
+    swap = near[:, 1] < near[:, 0]
+    out = lines.copy()
+    out[swap] = lines[swap, ::-1]
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _left_normal(a: np.ndarray) -> np.ndarray:
+    return np.stack([-a[..., 1], a[..., 0]], axis=-1)
+
+
+def pair_descriptors(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All pairs (longer, shorter) of (K, 2, 2) lines and their (P, 3) descriptors
+    (d_start, d_end, theta_diff)."""
+    i, j = np.triu_indices(len(lines), k=1)
+    lengths = np.linalg.norm(lines[:, 1] - lines[:, 0], axis=1)
+    swap = lengths[j] > lengths[i]
+    i, j = np.where(swap, j, i), np.where(swap, i, j)
+    a = _unit(lines[i, 1] - lines[i, 0])
+    b = _unit(lines[j, 1] - lines[j, 0])
+    n = _left_normal(a)
+    d_start = np.abs(np.einsum("pk,pk->p", n, lines[j, 0] - lines[i, 0]))
+    d_end = np.abs(np.einsum("pk,pk->p", n, lines[j, 1] - lines[i, 0]))
+    theta = np.arccos(np.clip(np.abs(np.einsum("pk,pk->p", a, b)), 0.0, 1.0))
+    return np.stack([i, j], axis=1), np.stack([d_start, d_end, theta], axis=1)
+
+
+def geometric_filter(lines: np.ndarray, pairs: np.ndarray, descriptors: np.ndarray, cfg: HFDConfig) -> np.ndarray:
+    """Mask of the pairs whose descriptors and detected lengths fit a cart's rails."""
+    lengths = np.linalg.norm(lines[:, 1] - lines[:, 0], axis=1)[pairs]
+    d = descriptors[:, :2]
+    return (np.all((d >= cfg.w_min) & (d <= cfg.w_max), axis=1) & (descriptors[:, 2] <= cfg.theta_max)
+            & np.all((lengths >= cfg.h_min) & (lengths <= cfg.h_max), axis=1))
+
+
+def complete_rails(lines: np.ndarray, pairs: np.ndarray, rail_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Completed key points (P, 4, 2) = (start_L, end_L, start_R, end_R) and (P, 2) (left, right) indices.
+
+    With unit directions a_p (primary) and a_s (secondary) and end points e_p, e_s, the secondary
+    end moves to e_s + s a_s with s = a_p . (e_p - e_s) / (a_p . a_s), which puts it at x = 0 in
+    the primary frame; each start is then end - l a.
+    """
+    if len(pairs) == 0:
+        return np.zeros((0, 4, 2)), np.zeros((0, 2), dtype=int)
+    first, second = pairs[:, 0], pairs[:, 1]
+    a_first = _unit(lines[first, 1] - lines[first, 0])
+    mid = lines.mean(axis=1)
+    second_is_left = np.einsum("pk,pk->p", _left_normal(a_first), mid[second] - mid[first]) > 0
+    sides = np.where(second_is_left[:, None], pairs[:, ::-1], pairs)
+    ends = lines[sides, 1]  # (P, 2 sides, 2)
+    dirs = _unit(lines[sides, 1] - lines[sides, 0])
+    mean_dir = _unit(dirs.sum(axis=1))
+    primary = np.argmax(np.einsum("pk,psk->ps", mean_dir, ends), axis=1)
+    rows = np.arange(len(pairs))
+    e_p, a_p = ends[rows, primary], dirs[rows, primary]
+    e_s, a_s = ends[rows, 1 - primary], dirs[rows, 1 - primary]
+    s = np.einsum("pk,pk->p", a_p, e_p - e_s) / np.einsum("pk,pk->p", a_p, a_s)
+    ends[rows, 1 - primary] = e_s + s[:, None] * a_s
+    starts = ends - rail_length * dirs
+    keys = np.stack([starts[:, 0], ends[:, 0], starts[:, 1], ends[:, 1]], axis=1)
+    return keys, sides
+
+
+def hfd(image: np.ndarray, viewpoint: np.ndarray, cfg: HFDConfig) -> HFDResult:
+    """Hough lines, descriptor combinations, geometric filter and completed rails of one image."""
+    lines = orient_lines(detect_lines(image, cfg), viewpoint)
+    pairs, descriptors = pair_descriptors(lines)
+    kept = geometric_filter(lines, pairs, descriptors, cfg)
+    keys, sides = complete_rails(lines, pairs[kept], cfg.rail_length)
+    return HFDResult(lines, pairs, descriptors, kept, keys, sides)
