@@ -43,8 +43,10 @@ stop outside tolerance or leaving the area. Goal mode: ``compute_reward`` =
 vectorised, and exactly the step reward. ``info["reward_terms"]`` itemises every step's reward.
 
 ## Episode end
-Terminated on: success (commanded and measured speed below ``stop_speed``/``stop_omega``, pose
-in S within tolerance); a collision with any solid; a stop outside tolerance (the paper's
+A stop is the end of a motion: once the robot has travelled ``TaskSpec.min_travel``, commanded
+and measured speeds below ``stop_speed``/``stop_omega`` mean it stopped (before that, a
+controller may wait for its first estimate). Terminated on: success (stopped with the pose in S
+within tolerance); a collision with any solid; a stop outside tolerance (the paper's
 "misrecognition" failure); leaving ``area_radius`` around S. Truncated after ``max_steps``.
 
 ## Info
@@ -194,6 +196,7 @@ class CartDockEnv(gym.Env):
         if self.localizer is not None and hasattr(self.localizer, "reset"):
             self.localizer.reset()
         self._steps = 0
+        self._travelled = 0.0
         self._odom = (0.0, 0.0)
         self._command = (0.0, 0.0)
         self._trail = [self.world.pose]
@@ -212,6 +215,7 @@ class CartDockEnv(gym.Env):
         self._steps += 1
         self._command = command
         self._trail.append(pose)
+        self._travelled += math.hypot(pose.x - before.x, pose.y - before.y)
         self._odom = self._odometry.measure(before, pose, self.dt, self.np_random)
         self._scan = None
         self._localize()
@@ -245,6 +249,8 @@ class CartDockEnv(gym.Env):
 
     def _is_stopped(self) -> bool:
         task = self.task
+        if self._travelled < task.min_travel:
+            return False
         v_cmd, w_cmd = self._command
         v, w = self.world.velocity
         return max(abs(v_cmd), abs(v)) < task.stop_speed and max(abs(w_cmd), abs(w)) < task.stop_omega

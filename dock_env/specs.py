@@ -163,12 +163,14 @@ class TaskSpec:
     max_steps: int = 400  # truncation (40 s)
     stop_speed: float = 0.01  # m/s: below this (and stop_omega), commanded and measured: stopped
     stop_omega: float = 0.02  # rad/s
+    min_travel: float = 0.02  # m: a stop counts only after the robot has moved this far
     area_radius: float = 3.0  # m from the stop point: leaving it ends the episode
 
     def __post_init__(self) -> None:
         _check_finite(self)
         _positive(self, "stop_distance", "tol_x", "tol_y", "tol_yaw", "start_distance")
         _positive(self, "control_dt", "stop_speed", "stop_omega", "area_radius")
+        _non_negative(self, "min_travel")
         for name in ("physics_substeps", "max_steps"):
             value = getattr(self, name)
             _require(self, name, isinstance(value, int) and value >= 1, "an int >= 1")

@@ -21,6 +21,66 @@ def _demo(args: argparse.Namespace) -> int:
     return 0 if summary["success"] else 1
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _paper(args: argparse.Namespace) -> int:
+    from experiments import stats
+    from experiments.paper import run_paper
+
+    summary = run_paper(args.out, reps=args.reps, jobs=args.jobs, localizers=args.localizer,
+                        controllers=args.controller, base_seed=args.seed, quick=args.quick,
+                        progress=not args.no_progress)
+    print(stats.format_comparison(summary))
+    print(f"\n{summary['n_trials']} trials in {summary['wall_time_s']:.1f} s wall time ({args.jobs} jobs); "
+          f"wrote {args.out}/trials.csv, summary.json, figures/, report.html")
+    return 0
+
+
+def _filters(args: argparse.Namespace) -> int:
+    from experiments import stats
+    from experiments.paper import run_filters
+
+    summaries = run_filters(args.out, reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick,
+                            progress=not args.no_progress)
+    for condition, summary in summaries.items():
+        print(f"== {condition} ==")
+        print(stats.format_comparison(summary))
+    print(f"wrote {args.out}/trials.csv, summary*.json, figures*/, report.html")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from experiments.report import write_report
+
+    print(f"wrote {write_report(args.dir)}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from experiments.bench import format_bench, run_bench
+
+    print(format_bench(run_bench(args.out, quick=args.quick)))
+    print(f"wrote {args.out}/bench.json")
+    return 0
+
+
+def _add_study_arguments(parser: argparse.ArgumentParser, out: str) -> None:
+    parser.add_argument("--out", default=out)
+    parser.add_argument("--reps", type=_positive_int, default=3, help="repetitions per start pose (paper: 3)")
+    parser.add_argument("--jobs", type=_positive_int, default=2, help="parallel worker processes")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the per-trial SeedSequence")
+    parser.add_argument("--quick", action="store_true", help="one start pose, fewer repetitions (CI)")
+    parser.add_argument("--no-progress", action="store_true")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cartdock", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -32,6 +92,29 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--start-y-mm", type=float, default=50.0)
     demo.add_argument("--start-yaw-deg", type=float, default=10.0)
     demo.set_defaults(func=_demo)
+
+    from experiments.protocol import CONTROLLER_SPECS, LOCALIZERS
+
+    paper = sub.add_parser("paper", help="the paper's 72-trial study for GR and CL, statistics, figures, report")
+    _add_study_arguments(paper, "results/paper")
+    paper.add_argument("--localizer", action="append", default=[], choices=LOCALIZERS,
+                       help="an extra localizer (repeatable); GR and CL always run")
+    paper.add_argument("--controller", action="append", default=[], choices=tuple(CONTROLLER_SPECS),
+                       help="an extra controller (repeatable); PID always runs")
+    paper.set_defaults(func=_paper)
+
+    filters = sub.add_parser("filters", help="raw vs EKF/UKF-filtered estimates, paper protocol and a harder set")
+    _add_study_arguments(filters, "results/filters")
+    filters.set_defaults(func=_filters)
+
+    rep = sub.add_parser("report", help="one self-contained HTML report of a results folder")
+    rep.add_argument("dir")
+    rep.set_defaults(func=_report)
+
+    bench = sub.add_parser("bench", help="env steps/s and localizer ms per scan, beside references")
+    bench.add_argument("--out", default="results/bench")
+    bench.add_argument("--quick", action="store_true")
+    bench.set_defaults(func=_bench)
     return parser
 
 
