@@ -58,6 +58,7 @@ No NaN is ever presented as a result: a statistic that cannot be computed is ``N
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
 import math
@@ -619,8 +620,7 @@ def _effect_tests(d: _Design, within: str) -> dict[str, Any]:
                           "p_raw": _num(np.squeeze(tt.pvalue))})
         raw = [pr["p_raw"] for pr in pairs]
         if all(x is not None for x in raw):
-            # a family of one needs no adjustment (and multipletests' holm branch runs gc.collect())
-            adj = raw if len(raw) == 1 else multipletests(raw, alpha=ALPHA, method=P_ADJUST)[1]
+            adj = raw if len(raw) == 1 else _holm(raw)  # a family of one needs no adjustment
             for pr, pa in zip(pairs, adj, strict=True):
                 pr["p_adj"] = _num(pa)
                 pr["stars"] = stars(pr["p_adj"])
@@ -630,6 +630,20 @@ def _effect_tests(d: _Design, within: str) -> dict[str, Any]:
         entry["pairwise"] = pairs
         results[lev] = entry
     return results
+
+
+def _holm(pvals: list[float]) -> list[float]:
+    """Holm-adjusted p-values via statsmodels' ``multipletests``.
+
+    Its holm branch calls ``gc.collect()``, which costs a full collection of the caller's heap (a
+    quarter of a second with matplotlib loaded); freezing the existing objects for the call keeps
+    that collection to the call's own garbage. ``unfreeze`` puts everything back as it was.
+    """
+    gc.freeze()
+    try:
+        return [float(p) for p in multipletests(pvals, alpha=ALPHA, method=P_ADJUST)[1]]
+    finally:
+        gc.unfreeze()
 
 
 def simple_main_effects(trials: pd.DataFrame, error: str, methods: Sequence[str] | None = None,
