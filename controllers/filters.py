@@ -58,7 +58,8 @@ filterpy's EKF uses the Joseph form. After every predict and update P <- (P + P^
 symmetric in floating point), and if a Cholesky factorisation fails the eigenvalues are clipped
 to a small floor. The UKF defaults to alpha = 1, beta = 2, kappa = 0: all weights are
 non-negative (Wm0 = 0, Wc0 = 2), so the unscented covariance is a positive combination. Its sigma
-points are regenerated from (x, P) after predict (filterpy 1.4.5 does not), so update sees Q.
+points are regenerated from (x, P) before each update (filterpy 1.4.5 keeps the propagated ones,
+which miss Q).
 
 ## Use with CartDock-v0
 Each step: ``f.predict(obs[5], obs[6], env.unwrapped.dt)`` (odometry over the step just taken),
@@ -74,7 +75,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.stats import chi2
 
-from dock_env.geometry import Pose2D, wrap_angle
+from dock_env.geometry import Pose2D
 from dock_env.localization import CartEstimate
 
 FILTERS = ("ekf", "ukf")
@@ -95,7 +96,7 @@ def motion_model(x: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray
     dx, dy, theta = displacement(v, omega, dt)
     c, s = math.cos(theta), math.sin(theta)
     px, py = x[0] - dx, x[1] - dy
-    return np.array([c * px + s * py, -s * px + c * py, wrap_angle(x[2] - theta)])
+    return np.array([c * px + s * py, -s * px + c * py, _wrap(float(x[2]) - theta)])
 
 
 def motion_jacobians(x: np.ndarray, v: float, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -115,12 +116,16 @@ def motion_jacobians(x: np.ndarray, v: float, omega: float, dt: float) -> tuple[
     return F, G
 
 
+def _wrap(angle: float) -> float:
+    """`dock_env.geometry.wrap_angle` for a Python float, without the numpy overhead (hot path)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a - b for poses (x, y, yaw), any shape with 3 elements, the yaw difference wrapped."""
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    flat = d.reshape(-1)
-    flat[2] = wrap_angle(flat[2])
-    return flat.reshape(d.shape)
+    d = np.subtract(a, b, dtype=float)
+    d.flat[2] = _wrap(float(d.flat[2]))
+    return d
 
 
 def pose_mean(sigmas: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -131,13 +136,20 @@ def pose_mean(sigmas: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 
 def condition_covariance(P: np.ndarray) -> np.ndarray:
-    """Exactly symmetric; eigenvalues clipped to a floor if P is not positive definite."""
+    """P made exactly symmetric; if it is then not positive definite, its eigenvalues are clipped to a floor."""
     P = 0.5 * (P + P.T)
-    w, V = np.linalg.eigh(P)
-    if w[0] >= _EIG_FLOOR:
+    try:
+        np.linalg.cholesky(P)
         return P
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(P)
     P = (V * np.maximum(w, _EIG_FLOOR)) @ V.T
     return 0.5 * (P + P.T)
+
+
+def _cholesky_upper(A: np.ndarray) -> np.ndarray:
+    """Upper factor U with U^T U = A, as filterpy's sigma points expect (numpy, cheaper than scipy)."""
+    return np.linalg.cholesky(A).T
 
 
 # --------------------------------------------------------------------------- parameters
@@ -220,7 +232,14 @@ class UKFParams(PoseFilterParams):
 
 
 class PoseFilter:
-    """Common life cycle: validation, initialisation, gating, re-initialisation, SPD covariance."""
+    """Filter of the pose of C in R: the life cycle common to the EKF and the UKF.
+
+    ``pose`` (Pose2D | None) and ``covariance`` (3x3 copy | None) are the current estimate, None
+    until the first finite measurement. ``nis`` is y^T S^-1 y of the last `update` call's innovation
+    (also when it was gated out), None after a dropout, an initialisation or `reset`.
+    ``consecutive_rejections`` counts gate rejections since the last accepted measurement and
+    ``reinitialisations`` the re-locks forced by ``max_rejections``.
+    """
 
     params_class: type[PoseFilterParams] = PoseFilterParams
 
@@ -290,14 +309,14 @@ class PoseFilter:
         if isinstance(measurement, Pose2D):
             z = measurement.as_array()
         else:
-            z = np.asarray(measurement, dtype=float)
+            z = np.array(measurement, dtype=float)  # a copy: the yaw is wrapped in place below
             if z.shape != (3,):
                 raise ValueError(f"measurement must be a Pose2D, CartEstimate, (x, y, yaw) or None; got shape "
                                  f"{z.shape}")
         R = self._measurement_covariance(covariance)
         if R is None or not np.all(np.isfinite(z)):
             return False
-        z[2] = wrap_angle(z[2])
+        z[2] = _wrap(float(z[2]))
         if self._kf is None:
             self._initialise(z, R)
             return True
@@ -389,7 +408,7 @@ class PoseEKF(PoseFilter):
     def _update(self, z, R):
         kf = self._kf
         kf.update(z.reshape(3, 1), _identity_jacobian, _identity, R=R, residual=residual)
-        kf.x[2, 0] = wrap_angle(kf.x[2, 0])
+        kf.x[2, 0] = _wrap(float(kf.x[2, 0]))
         kf.P = condition_covariance(kf.P)
         return np.asarray(kf.y, dtype=float).reshape(3), np.asarray(kf.S, dtype=float)
 
@@ -405,38 +424,31 @@ class PoseUKF(PoseFilter):
 
     def _new_filter(self, z, P):
         p = self.params
-        points = MerweScaledSigmaPoints(3, alpha=p.alpha, beta=p.beta, kappa=p.kappa, subtract=residual)
+        points = MerweScaledSigmaPoints(3, alpha=p.alpha, beta=p.beta, kappa=p.kappa, sqrt_method=_cholesky_upper,
+                                        subtract=residual)
         kf = UnscentedKalmanFilter(dim_x=3, dim_z=3, dt=1.0, hx=_identity, fx=_ukf_motion, points=points,
                                    x_mean_fn=pose_mean, z_mean_fn=pose_mean, residual_x=residual,
-                                   residual_z=residual)
+                                   residual_z=residual, sqrt_fn=_cholesky_upper)
         kf.x = z.copy()
         kf.P = P
-        kf.sigmas_f = points.sigma_points(kf.x, kf.P)  # update() needs sigma points even before a predict
         return kf
 
     def _predict(self, F, Q, v, omega, dt):
         kf = self._kf
         kf.Q = Q
         kf.predict(dt=dt, v=v, omega=omega)
-        kf.x[2] = wrap_angle(kf.x[2])
+        kf.x[2] = _wrap(float(kf.x[2]))
         kf.P = condition_covariance(kf.P)
-        kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
 
     def _update(self, z, R):
         kf = self._kf
-        kf.update(z, R=R)
-        kf.x[2] = wrap_angle(kf.x[2])
-        kf.P = condition_covariance(kf.P)
-        y, S = np.asarray(kf.y, dtype=float).reshape(3), np.asarray(kf.S, dtype=float)
-        # the next update (without a predict in between) must start from the new posterior
+        # sigma points from the current (x, P): they then include Q (filterpy 1.4.5 keeps the propagated
+        # points, which do not) and are right after a rolled-back update or two updates in a row
         kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
-        return y, S
-
-    def _snapshot(self):
-        return np.copy(self._kf.x), np.copy(self._kf.P), np.copy(self._kf.sigmas_f)
-
-    def _restore(self, saved):
-        self._kf.x, self._kf.P, self._kf.sigmas_f = saved
+        kf.update(z, R=R)
+        kf.x[2] = _wrap(float(kf.x[2]))
+        kf.P = condition_covariance(kf.P)
+        return np.asarray(kf.y, dtype=float).reshape(3), np.asarray(kf.S, dtype=float)
 
 
 _REGISTRY: dict[str, type[PoseFilter]] = {"ekf": PoseEKF, "ukf": PoseUKF}
