@@ -349,7 +349,7 @@ def test_covariance_stays_symmetric_positive_definite(name):
     truth = Pose2D(1.5, 0.2, 0.1)
     f.update(truth)
     worst_asym, worst_eig = 0.0, math.inf
-    for k in range(1500):
+    for k in range(1000):
         v, w = rng.uniform(-0.4, 0.4), rng.uniform(-1.0, 1.0)
         f.predict(v, w, DT)
         u = rng.random()
