@@ -29,7 +29,7 @@ _PAD = 4  # pixels of margin around the points in every image
 class GRParams:
     """GR settings. Paper values: h_min = 0.4 l, gap_max = 0.3 l; everything else is assumed."""
 
-    resolution: float = 0.005  # m per pixel of img_ref and img_act (assumed)
+    resolution: float = 0.01  # m per pixel of img_ref and img_act (assumed; 0.005 loses ~2 % of sparse rails)
     dot_radius: int = 0  # pixels of dilation around each scan point (assumed; 0 = one pixel per point)
     h_min: float = 0.4  # minimum Hough line length, fraction of l (paper)
     gap_max: float = 0.3  # maximum gap inside a Hough line, fraction of l (paper)
