@@ -2,10 +2,12 @@
 
 ``write_report(DIR)`` reads
 
-- ``DIR/trials.csv`` (the source of truth; the statistics are recomputed from it, one section per
-  ``condition`` if the table holds several), or else ``DIR/summary.json``;
+- ``DIR/summary.json`` and any ``DIR/summary_<condition>.json`` (written by the study, which chose
+  the compared methods), or, if there is none, ``DIR/trials.csv``, from which the statistics are
+  recomputed, one section per ``condition``;
 - ``DIR/manifest.json`` if present (seeds, git commit, package versions);
-- every ``DIR/figures/*.png``, embedded in the HTML as base64 (the Markdown links to the files).
+- every ``DIR/figures/*.png`` (and ``DIR/figures_<condition>/*.png``), embedded in the HTML as
+  base64 (the Markdown links to the files).
 
 and writes the HTML (and the Markdown beside it) atomically. The tables put our results beside
 the paper's (:func:`experiments.stats.comparison_rows`), then the success rates, error statistics,
@@ -291,13 +293,26 @@ def _summary_sections(doc: _Doc, summary: dict[str, Any]) -> None:
 # ----------------------------------------------------------------------------------------------
 
 def _summaries(results: Path) -> list[tuple[str, dict[str, Any]]]:
-    trials_csv, summary_json = results / "trials.csv", results / "summary.json"
+    """(heading, summary) pairs: the study's own ``summary*.json`` files if any (they carry the
+    method/baseline the study chose), else summaries recomputed from ``trials.csv`` per condition."""
+    files = sorted(results.glob("summary*.json"), key=lambda f: (f.name != "summary.json", f.name))
+    if files:
+        out = []
+        for f in files:
+            cond = f.stem[len("summary"):].lstrip("_")
+            out.append(((cond or "paper") if len(files) > 1 else cond, json.loads(f.read_text())))
+        return out
+    trials_csv = results / "trials.csv"
     if trials_csv.exists():
         trials = pd.read_csv(trials_csv)
         return [(cond, stats.summarize(part)) for cond, part in stats.split_conditions(trials).items()]
-    if summary_json.exists():
-        return [("", json.loads(summary_json.read_text()))]
-    raise FileNotFoundError(f"{results} holds neither trials.csv nor summary.json")
+    raise FileNotFoundError(f"{results} holds neither trials.csv nor summary*.json")
+
+
+def _figure_dirs(results: Path) -> list[Path]:
+    """``DIR/figures`` first, then any ``DIR/figures_<condition>``."""
+    dirs = [d for d in results.glob("figures*") if d.is_dir()]
+    return sorted(dirs, key=lambda d: (d.name != "figures", d.name))
 
 
 def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
@@ -322,12 +337,17 @@ def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
         doc.pre(text)
     else:
         doc.p("No manifest.json in the results directory.")
-    figs = sorted((results / "figures").glob("*.png")) if (results / "figures").is_dir() else []
     doc.h(2, "Figures")
-    if not figs:
+    n_figs = 0
+    for d in _figure_dirs(results):
+        figs = sorted(d.glob("*.png"))
+        if figs and d.name != "figures":
+            doc.h(3, d.name)
+        for f in figs:
+            doc.img(f, f"{d.name}/{f.name}")
+            n_figs += 1
+    if not n_figs:
         doc.p("No figures in DIR/figures.")
-    for f in figs:
-        doc.img(f, f"figures/{f.name}")
     return _render_html(doc, title), _render_md(doc, title)
 
 

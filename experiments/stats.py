@@ -717,7 +717,8 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
     Keys: ``n_trials``, ``methods``, ``scenarios``, ``success_rate`` ``{method: {scenario: float}}``,
     ``success_counts``, ``errors``, ``accuracy``, ``timing``, ``error_reduction``, ``assumptions``,
     ``anova``, ``simple_effects`` (each ``{error: ...}``), ``choices`` (the methods used) and
-    ``paper`` (:func:`experiments.paper_reference.as_dict`). ``absolute=True`` runs the assumption
+    ``paper`` (:func:`experiments.paper_reference.as_dict`). The ANOVA family is ``anova_methods``,
+    by default ``method`` and ``baseline`` if both have trials, else every method. ``absolute=True`` runs the assumption
     checks, ANOVA and simple effects on |error| instead of the signed error (the paper's analysis,
     and the default, uses the signed error).
     """
@@ -736,6 +737,11 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
     }
     if "controller" in df.columns:
         out["controllers"] = sorted(df["controller"].unique().tolist())
+    if anova_methods is None:
+        labs = out["methods"]
+        pair = [_find(labs, method), _find(labs, baseline)]
+        if pair[0] is not None and pair[1] is not None and pair[0] != pair[1]:
+            anova_methods = pair  # the compared pair (GR vs CL for the paper)
     for err in ERROR_COLUMNS:
         d = _design(df, err, anova_methods, absolute)
         out["assumptions"][err] = _assumptions_from_design(d)
@@ -793,15 +799,19 @@ def comparison_rows(summary: dict[str, Any]) -> list[dict[str, str]]:
                 add("Success rate", f"{lab.upper() if pname else lab} {s}", ours, theirs)
 
     er = summary.get("error_reduction", {})
-    sec = "Error reduction GR vs CL"
+    m_lab, b_lab = str(er.get("method", "gr")), str(er.get("baseline", "cl"))
+    is_paper_pair = (m_lab.lower(), b_lab.lower()) == ("gr", "cl")
+    sec = f"Error reduction {m_lab.upper() if is_paper_pair else m_lab} vs {b_lab.upper() if is_paper_pair else b_lab}"
     for err in ERROR_COLUMNS:
         e = er.get(err, {})
         ours = _pct(e.get("mean_over_scenarios"))
         if e.get("pooled") is not None:
             ours += f" (pooled {_pct(e.get('pooled'))})"
-        add(sec, paper.ERROR_LABELS[err].split(" ")[0], ours, _pct(paper.ERROR_REDUCTION[err]))
+        add(sec, paper.ERROR_LABELS[err].split(" ")[0], ours,
+            _pct(paper.ERROR_REDUCTION[err]) if is_paper_pair else "- (paper: GR vs CL only)")
     ov = er.get("overall", {})
-    add(sec, "overall", _pct(ov.get("mean_over_scenarios")), _pct(paper.ERROR_REDUCTION["overall"]))
+    add(sec, "overall", _pct(ov.get("mean_over_scenarios")),
+        _pct(paper.ERROR_REDUCTION["overall"]) if is_paper_pair else "-")
 
     gr = _find(methods, "gr")
     acc = summary.get("accuracy", {}).get(gr, {}).get("all", {}) if gr else {}

@@ -193,6 +193,18 @@ def test_report_splits_conditions(tmp_path, trials):
     assert "Results: condition hard" in text and "Results: condition paper" in text
 
 
+def test_report_uses_summary_files_and_all_figure_dirs(tmp_path, rendered, summary):
+    d = tmp_path / "study"
+    shutil.copytree(rendered[0], d)
+    hard = dict(summary, n_trials=12345)
+    stats.write_summary_json(hard, d / "summary_hard.json")
+    shutil.copytree(d / "figures", d / "figures_hard")
+    text = report.write_report(d).read_text()
+    assert "Results: condition paper" in text and "Results: condition hard" in text and "12345 trials" in text
+    assert text.count('src="data:image/png;base64,') == 2 * len(figures.FIGURE_FILES)
+    assert "figures_hard/error_boxplots.png" in (d / "report.md").read_text()
+
+
 def test_interrupted_report_write_keeps_the_old_version(tmp_path, rendered, monkeypatch):
     d = tmp_path / "copy"
     shutil.copytree(rendered[0], d)

@@ -254,3 +254,24 @@ def test_summary_of_a_protocol_sized_table_is_strict_json():
     text = stats.format_comparison(s)
     for needle in ("Success rate", "74.6 %", "Holm", "Shaffer", "+-5.06 mm", "155.0 ms"):
         assert needle in text
+
+
+def test_anova_family_follows_the_compared_pair():
+    rng = np.random.default_rng(5)
+    rows = []
+    for ctrl in ("pid", "pid+ekf", "pid+ukf"):
+        for loc in ("gr", "cl"):
+            for sc in ("SC", "random"):
+                for _ in range(4):
+                    v = rng.normal()
+                    rows.append({"scenario": sc, "localizer": loc, "controller": ctrl, "success": True,
+                                 "x_err_mm": v, "y_err_mm": v, "yaw_err_deg": v})
+    df = pd.DataFrame(rows)
+    s = _strict_json(stats.summarize(df, method="gr/pid+ekf", baseline="gr"))
+    assert s["methods"][:2] == ["gr", "cl"] and "gr/pid+ekf" in s["methods"]
+    assert s["anova"]["y_err_mm"]["methods"] == ["gr/pid+ekf", "gr"]
+    assert s["error_reduction"]["method"] == "gr/pid+ekf"
+    assert s["scenarios"] == ["SC", "random"]
+    text = stats.format_comparison(s)
+    assert "Error reduction gr/pid+ekf vs gr" in text and "paper: GR vs CL only" in text
+    assert stats.summarize(df)["anova"]["y_err_mm"]["methods"] == ["gr", "cl"]
