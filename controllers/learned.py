@@ -54,7 +54,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from controllers.pid import carry_forward, robot_in_stop
 from dock_env.geometry import Pose2D
 from dock_env.specs import RobotSpec, TaskSpec
 
@@ -92,7 +91,7 @@ class EstimateFeatures:
         self.reset()
 
     def reset(self) -> None:
-        self.belief: Pose2D | None = None
+        self._belief: tuple[float, float, float] | None = None
         self.age = AGE_CAP
 
     def update(self, obs, last_action=(0.0, 0.0)) -> np.ndarray:
@@ -102,31 +101,62 @@ class EstimateFeatures:
         v, omega = (float(obs[5]), float(obs[6])) if np.all(np.isfinite(obs[5:7])) else (0.0, 0.0)
         measurement = _measurement(obs)
         if measurement is not None:
-            self.belief, self.age = measurement, 0.0
+            self._belief, self.age = measurement, 0.0
         else:
             self.age = min(self.age + self.dt, AGE_CAP)
-            if self.belief is not None:
-                self.belief = carry_forward(self.belief, v, omega, self.dt)
+            if self._belief is not None:
+                self._belief = _carry_forward(self._belief, v, omega, self.dt)
         out = np.zeros(self.n_features, dtype=np.float32)
-        if self.belief is not None:
-            s = robot_in_stop(self.belief, self.stop_distance)
-            out[:6] = (1.0, measurement is not None, s.x, s.y, math.cos(s.yaw), math.sin(s.yaw))
+        if self._belief is not None:
+            x, y, yaw = _robot_in_stop(self._belief, self.stop_distance)
+            out[:6] = (1.0, measurement is not None, x, y, math.cos(yaw), math.sin(yaw))
         out[6:9] = (v / self.v_max, omega / self.omega_max, self.age / AGE_CAP)
         out[9:] = np.clip(np.asarray(last_action, dtype=np.float64).reshape(2), -1.0, 1.0)
         return np.clip(out, -20.0, 20.0)
 
+    @property
+    def belief(self) -> Pose2D | None:
+        """The held pose of C in R."""
+        return None if self._belief is None else Pose2D(*self._belief)
+
     def believed_goal(self) -> np.ndarray:
-        """(x, y, cos yaw, sin yaw) of the robot in S as believed; the start pose guess if none yet."""
-        if self.belief is None:
+        """(x, y, cos yaw, sin yaw) of the robot in S as believed; the nominal start if none yet."""
+        if self._belief is None:
             return np.array([-1.26, 0.0, 1.0, 0.0], dtype=np.float32)
-        s = robot_in_stop(self.belief, self.stop_distance)
-        return np.array([s.x, s.y, math.cos(s.yaw), math.sin(s.yaw)], dtype=np.float32)
+        x, y, yaw = _robot_in_stop(self._belief, self.stop_distance)
+        return np.array([x, y, math.cos(yaw), math.sin(yaw)], dtype=np.float32)
 
 
-def _measurement(obs: np.ndarray) -> Pose2D | None:
+# Plain-float versions of controllers.pid.robot_in_stop / carry_forward (the Pose2D ones cost more
+# than the env step in training); tests check they agree.
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _robot_in_stop(cart: tuple[float, float, float], stop_distance: float) -> tuple[float, float, float]:
+    """T_S_R = (T_R_C T_C_S)^-1 with T_C_S = (-stop_distance, 0, 0)."""
+    cx, cy, cyaw = cart
+    c, s = math.cos(cyaw), math.sin(cyaw)
+    sx, sy = cx - c * stop_distance, cy - s * stop_distance
+    return -c * sx - s * sy, s * sx - c * sy, _wrap(-cyaw)
+
+
+def _carry_forward(cart: tuple[float, float, float], v: float, omega: float, dt: float):
+    """inverse(Delta) * T_R_C with Delta the unicycle displacement of (v, omega) over dt."""
+    turn = omega * dt
+    if abs(turn) < 1e-9:
+        dx, dy = v * dt, 0.0
+    else:
+        dx, dy = v * math.sin(turn) / omega, v * (1.0 - math.cos(turn)) / omega
+    c, s = math.cos(turn), math.sin(turn)
+    px, py = cart[0] - dx, cart[1] - dy
+    return c * px + s * py, -s * px + c * py, _wrap(cart[2] - turn)
+
+
+def _measurement(obs: np.ndarray) -> tuple[float, float, float] | None:
     if obs[0] < 0.5 or not np.all(np.isfinite(obs[1:5])) or math.hypot(obs[3], obs[4]) < 1e-6:
         return None
-    return Pose2D(float(obs[1]), float(obs[2]), math.atan2(obs[4], obs[3]))
+    return float(obs[1]), float(obs[2]), math.atan2(obs[4], obs[3])
 
 
 def feature_space() -> spaces.Box:
@@ -274,8 +304,9 @@ class LearnedController:
         single = obs.shape == self.obs_shape
         batch = obs.reshape((1, *self.obs_shape)) if single else obs
         if batch.ndim != len(self.obs_shape) + 1 or batch.shape[1:] != self.obs_shape:
-            raise ValueError(f"observation must have shape {self.obs_shape} or (n, {', '.join(map(str, self.obs_shape))})"
-                             f" ({self.observation_mode!r} layout), got {obs.shape}")
+            shape = ", ".join(map(str, self.obs_shape))
+            raise ValueError(f"observation must have shape ({shape},) or (n, {shape}) ({self.observation_mode!r} "
+                             f"layout), got {obs.shape}")
         n = len(batch)
         if len(self._slots) != n:
             self._slots = [EstimateFeatures(*self._feature_args) for _ in range(n)]
@@ -313,5 +344,6 @@ def load_learned(algo: str, path=None, **kwargs) -> LearnedController:
     valid = {"torch_threads", "device"}
     unknown = sorted(set(kwargs) - valid)
     if unknown:
-        raise ValueError(f"unknown {algo} controller parameter(s) {unknown}; valid: ['path', 'torch_threads', 'device']")
+        raise ValueError(f"unknown {algo} controller parameter(s) {unknown}; "
+                         "valid: ['path', 'torch_threads', 'device']")
     return LearnedController(algo, path, **kwargs)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 import dock_env
 
@@ -72,6 +73,22 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    from experiments.train import main_train
+
+    return main_train(args)
+
+
+def _learned(args: argparse.Namespace) -> int:
+    from experiments.learned import run_learned
+
+    run_learned(args.out, algo=args.algo, path=args.policy, localizers=args.localizer or ["oracle", "gr"],
+                reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick, progress=not args.no_progress)
+    print((Path(args.out) / "learned.md").read_text())
+    print(f"wrote {args.out}/learned.json, learned.md, trials.csv, summary*.json, figures*/, report.html")
+    return 0
+
+
 def _add_study_arguments(parser: argparse.ArgumentParser, out: str) -> None:
     parser.add_argument("--out", default=out)
     parser.add_argument("--reps", type=_positive_int, default=3, help="repetitions per start pose (paper: 3)")
@@ -106,6 +123,20 @@ def build_parser() -> argparse.ArgumentParser:
     filters = sub.add_parser("filters", help="raw vs EKF/UKF-filtered estimates, paper protocol and a harder set")
     _add_study_arguments(filters, "results/filters")
     filters.set_defaults(func=_filters)
+
+    from experiments.train import add_train_arguments
+
+    train = sub.add_parser("train", help="train a stable-baselines3 docking policy (PPO or SAC)")
+    add_train_arguments(train)
+    train.set_defaults(func=_train)
+
+    learned = sub.add_parser("learned", help="a learned policy vs PID (raw, EKF) on the paper and the harder set")
+    _add_study_arguments(learned, "results/learned")
+    learned.add_argument("--algo", default="ppo", choices=("ppo", "sac"))
+    learned.add_argument("--policy", default=None, help="a saved model zip (default: the shipped policy)")
+    learned.add_argument("--localizer", action="append", default=[], choices=LOCALIZERS,
+                         help="localizers to run (repeatable; default: oracle and gr)")
+    learned.set_defaults(func=_learned)
 
     rep = sub.add_parser("report", help="one self-contained HTML report of a results folder")
     rep.add_argument("dir")

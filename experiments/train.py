@@ -1,0 +1,575 @@
+"""Train a stable-baselines3 docking policy on CartDock-v0 (``cartdock train``).
+
+    cartdock train --algo ppo --timesteps 1000000 --out results/train/ppo [--export controllers/policies/ppo_cartdock]
+
+What a run does:
+
+- builds ``n_envs`` copies of `CurriculumEnv` (one CartDock-v0 per training scenario; each reset
+  picks a scenario and draws a start offset) wrapped in the policy adapters of
+  `controllers.learned.PolicyAdapterWrapper` and a Monitor, in a DummyVecEnv (or SubprocVecEnv),
+  optionally under VecNormalize;
+- curriculum (optional): over the first ``curriculum_fraction`` of the timesteps the start-offset
+  range grows linearly from ``curriculum_start`` of its full size (``start_y_max``,
+  ``start_yaw_max_deg``) to all of it, and during the first half of that span only the first
+  scenario is drawn; afterwards the scenarios are drawn uniformly;
+- an EvalCallback on a separate env at the full offset range logs ``eval/success_rate`` from
+  ``info["is_success"]`` (and keeps ``best/best_model.zip``), a CheckpointCallback saves the model
+  and its VecNormalize statistics, the logger writes ``logs/progress.csv`` (and TensorBoard
+  event files when the ``tensorboard`` package is installed; it is not a dependency);
+- writes ``model.zip``, ``model.json`` (the policy config read by `controllers.make`, the env
+  config, the training config and the exact command) and ``model.vecnormalize.pkl`` into the
+  output directory, atomically, plus ``train.json`` (wall time, throughput, manifest);
+  ``--export STEM`` copies the three files to ``STEM.zip|.json|.vecnormalize.pkl``.
+
+Training uses the oracle localizer by default (truth plus noise, no scan to cast or register,
+so thousands of steps per second); its noise and dropouts are parameters so the policy meets
+estimate noise and gaps like a real localizer's. ``--her`` trains SAC with a HerReplayBuffer on
+the goal-conditioned observation (``--obs goal``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import pickle
+import shlex
+import statistics
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import dock_env
+from controllers.learned import (
+    ALGOS,
+    DEFAULT_DEADZONE,
+    FEATURE_NAMES,
+    FEATURES_VERSION,
+    PolicyAdapterWrapper,
+    config_path,
+    vecnormalize_path,
+)
+from dock_env import LidarSpec, OracleLocalizer
+from dock_env.env import OBSERVATION_MODES
+from experiments.io import manifest, write_atomic, write_json
+
+TRAIN_LOCALIZERS = ("oracle", "gr", "cl")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    algo: str = "ppo"
+    observation: str = "estimate"
+    timesteps: int = 1_000_000
+    seed: int = 0
+    n_envs: int = 8
+    vec_env: str = "dummy"  # or "subproc"
+    scenarios: tuple[str, ...] = ("SC", "SW", "DC", "TW", "random")
+    eval_scenarios: tuple[str, ...] = dock_env.PAPER_SCENARIOS
+    localizer: str = "oracle"
+    oracle_sigma_xy: float = 0.005  # m
+    oracle_sigma_yaw_deg: float = 0.5
+    oracle_dropout: float = 0.05
+    lidar_range_sigma: float = LidarSpec().range_sigma  # only matters for gr/cl
+    lidar_dropout: float = LidarSpec().dropout
+    start_y_max: float = 0.12  # m: full start-offset range (the harder set reaches 0.10 m, 20 deg)
+    start_yaw_max_deg: float = 24.0
+    curriculum: bool = True
+    curriculum_fraction: float = 0.3
+    curriculum_start: float = 0.25
+    her: bool = False
+    normalize: bool = True
+    deadzone: float = DEFAULT_DEADZONE
+    net_arch: tuple[int, ...] = (64, 64)
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    # PPO
+    n_steps: int = 256
+    batch_size: int = 512
+    n_epochs: int = 5
+    gae_lambda: float = 0.95
+    ent_coef: float = 0.0
+    clip_range: float = 0.2
+    log_std_init: float = -0.5
+    # SAC
+    buffer_size: int = 300_000
+    learning_starts: int = 5_000
+    sac_batch_size: int = 256
+    train_freq: int = 1
+    gradient_steps: int = 1
+    # logging
+    eval_freq: int = 100_000  # timesteps between evaluations (0: none)
+    eval_episodes: int = 24
+    checkpoint_freq: int = 250_000  # timesteps between checkpoints (0: none)
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; valid: {', '.join(ALGOS)}")
+        if self.observation not in OBSERVATION_MODES:
+            raise ValueError(f"unknown observation {self.observation!r}; valid: {', '.join(OBSERVATION_MODES)}")
+        if self.her and (self.algo != "sac" or self.observation != "goal"):
+            raise ValueError("TrainConfig.her needs algo='sac' and observation='goal'")
+        if self.vec_env not in ("dummy", "subproc"):
+            raise ValueError(f"TrainConfig.vec_env must be 'dummy' or 'subproc', got {self.vec_env!r}")
+        if self.localizer not in TRAIN_LOCALIZERS:
+            raise ValueError(f"unknown localizer {self.localizer!r}; valid: {', '.join(TRAIN_LOCALIZERS)}")
+        for names in (self.scenarios, self.eval_scenarios):
+            if not names:
+                raise ValueError("TrainConfig.scenarios and eval_scenarios must not be empty")
+            bad = sorted(set(names) - set(dock_env.SCENARIOS))
+            if bad:
+                raise ValueError(f"unknown scenario(s) {bad}; valid: {', '.join(dock_env.SCENARIOS)}")
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "eval_episodes",
+                     "sac_batch_size", "train_freq", "gradient_steps", "torch_threads", "buffer_size"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
+        for name in ("eval_freq", "checkpoint_freq", "learning_starts"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 0):
+                raise ValueError(f"TrainConfig.{name} must be an int >= 0, got {value!r}")
+        for name in ("oracle_sigma_xy", "oracle_sigma_yaw_deg", "start_y_max", "start_yaw_max_deg", "ent_coef",
+                     "lidar_range_sigma"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"TrainConfig.{name} must be finite and >= 0, got {value!r}")
+        for name in ("oracle_dropout", "deadzone", "lidar_dropout"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        for name in ("curriculum_fraction", "curriculum_start", "gamma", "gae_lambda"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"TrainConfig.{name} must be in (0, 1], got {getattr(self, name)!r}")
+        if not (self.learning_rate > 0 and self.clip_range > 0):
+            raise ValueError("TrainConfig.learning_rate and clip_range must be > 0")
+        if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
+            raise ValueError(f"TrainConfig.net_arch must be positive ints, got {self.net_arch!r}")
+
+    def command(self, out: str | Path, export: str | Path | None = None) -> str:
+        """The ``cartdock train`` command line that reproduces this config (every non-default field)."""
+        parts = ["cartdock", "train", "--algo", self.algo, "--obs", self.observation,
+                 "--timesteps", str(self.timesteps), "--seed", str(self.seed), "--out", str(out)]
+        default = TrainConfig(algo=self.algo, observation=self.observation, her=self.her)
+        for f in fields(self):
+            if f.name in ("algo", "observation", "timesteps", "seed"):
+                continue
+            value = getattr(self, f.name)
+            if value == getattr(default, f.name):
+                continue
+            flag = "--" + f.name.replace("_", "-")
+            if isinstance(value, bool):
+                parts.append(flag if value else "--no-" + f.name.replace("_", "-"))
+            elif isinstance(value, tuple):
+                parts += [flag, ",".join(map(str, value))]
+            else:
+                parts += [flag, str(value)]
+        if export is not None:
+            parts += ["--export", str(export)]
+        return shlex.join(parts)
+
+
+# --------------------------------------------------------------------------------------- envs
+class CurriculumEnv(gym.Env):
+    """CartDock-v0 over several scenarios: each reset picks a scenario and a start offset.
+
+    ``set_progress(p)`` (p in [0, 1], the share of training done) scales the offset range and
+    unlocks the scenarios when ``curriculum`` is on; with it off, or at p = 1, the full range and
+    all scenarios are used. An explicit ``options={"start_offset": ...}`` overrides the draw.
+    """
+
+    metadata = {"render_modes": [], "render_fps": 10}
+
+    def __init__(self, scenarios=("SC",), observation: str = "estimate", localizer="oracle",
+                 start_y_max: float = 0.10, start_yaw_max: float = math.radians(20.0), curriculum: bool = False,
+                 curriculum_fraction: float = 0.3, curriculum_start: float = 0.25, progress: float = 1.0,
+                 **env_kwargs):
+        self.scenarios = tuple(scenarios)
+        self.envs = [gym.make(dock_env.ENV_ID, scenario=s, observation=observation, localizer=localizer,
+                              **env_kwargs) for s in self.scenarios]
+        first = self.envs[0].unwrapped
+        self.observation_space, self.action_space = self.envs[0].observation_space, self.envs[0].action_space
+        self.observation_mode, self.task, self.robot = first.observation_mode, first.task, first.robot
+        self.dt = first.dt
+        self.start_y_max, self.start_yaw_max = start_y_max, start_yaw_max
+        self.curriculum, self.curriculum_fraction, self.curriculum_start = curriculum, curriculum_fraction, \
+            curriculum_start
+        self.progress = float(progress)
+        self._rng = np.random.default_rng()
+        self._seeded: set[int] = set()
+        self._sub_seeds: list[int | None] = [None] * len(self.envs)
+        self._active = 0
+
+    def set_progress(self, progress: float) -> None:
+        self.progress = float(np.clip(progress, 0.0, 1.0))
+
+    def offset_scale(self) -> float:
+        if not self.curriculum:
+            return 1.0
+        ramp = min(1.0, self.progress / self.curriculum_fraction)
+        return self.curriculum_start + (1.0 - self.curriculum_start) * ramp
+
+    def scenario_choices(self) -> tuple[int, ...]:
+        if self.curriculum and self.progress < self.curriculum_fraction / 2:
+            return (0,)
+        return tuple(range(len(self.envs)))
+
+    @property
+    def active(self):
+        """The CartDock env of the current episode."""
+        return self.envs[self._active]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            sequence = np.random.SeedSequence(seed)
+            self._rng = np.random.default_rng(sequence.spawn(1)[0])
+            self._sub_seeds = [int(s.generate_state(1)[0]) for s in sequence.spawn(len(self.envs))]
+            self._seeded = set()
+        self._active = int(self._rng.choice(self.scenario_choices()))
+        options = dict(options or {})
+        if "start_offset" not in options:
+            scale = self.offset_scale()
+            options["start_offset"] = (float(self._rng.uniform(-1, 1) * self.start_y_max * scale),
+                                       float(self._rng.uniform(-1, 1) * self.start_yaw_max * scale))
+        sub_seed = None
+        if self._active not in self._seeded:
+            sub_seed = self._sub_seeds[self._active]
+            if sub_seed is None:
+                sub_seed = int(self._rng.integers(2**31))
+            self._seeded.add(self._active)
+        obs, info = self.active.reset(seed=sub_seed, options=options)
+        return obs, self._slim(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.active.step(action)
+        return obs, reward, terminated, truncated, self._slim(info)
+
+    def _slim(self, info: dict) -> dict:
+        """Only what training reads (VecEnvs deep-copy every info dict, every step)."""
+        return {"is_success": info["is_success"], "collision": info["collision"], "phase": info["phase"],
+                "scenario": self.scenarios[self._active]}
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        """The goal-conditioned reward (goal mode only; every scenario shares it)."""
+        return self.envs[0].unwrapped.compute_reward(achieved_goal, desired_goal, info)
+
+    def close(self):
+        for env in self.envs:
+            env.close()
+
+
+def _localizer(config: TrainConfig):
+    if config.localizer == "oracle":
+        return OracleLocalizer(sigma_xy=config.oracle_sigma_xy, sigma_yaw=math.radians(config.oracle_sigma_yaw_deg),
+                               dropout=config.oracle_dropout)
+    return config.localizer
+
+
+def env_kwargs(config: TrainConfig) -> dict:
+    kwargs = {}
+    if (config.lidar_range_sigma, config.lidar_dropout) != (LidarSpec().range_sigma, LidarSpec().dropout):
+        kwargs["lidar"] = LidarSpec(range_sigma=config.lidar_range_sigma, dropout=config.lidar_dropout)
+    return kwargs
+
+
+def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
+    """A picklable-free factory for one monitored, adapted CurriculumEnv."""
+
+    def build():
+        from stable_baselines3.common.monitor import Monitor
+
+        env = CurriculumEnv(scenarios, config.observation, _localizer(config), start_y_max=config.start_y_max,
+                            start_yaw_max=math.radians(config.start_yaw_max_deg),
+                            curriculum=config.curriculum and training, curriculum_fraction=config.curriculum_fraction,
+                            curriculum_start=config.curriculum_start, progress=0.0 if training else 1.0,
+                            **env_kwargs(config))
+        return Monitor(PolicyAdapterWrapper(env, config.deadzone), info_keywords=("is_success",))
+
+    return build
+
+
+def build_vec_env(config: TrainConfig, n_envs: int, training: bool = True, scenarios=None):
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    scenarios = scenarios or (config.scenarios if training else config.eval_scenarios)
+    fns = [make_env_fn(config, scenarios, rank, training) for rank in range(n_envs)]
+    if config.vec_env == "subproc" and n_envs > 1:
+        return SubprocVecEnv(fns)
+    return DummyVecEnv(fns)
+
+
+def _normalize(config: TrainConfig, venv, training: bool):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    keys = ["observation"] if config.observation == "goal" else None
+    if training:
+        return VecNormalize(venv, norm_obs=True, norm_reward=config.algo == "ppo", gamma=config.gamma,
+                            norm_obs_keys=keys)
+    return VecNormalize(venv, training=False, norm_obs=True, norm_reward=False, norm_obs_keys=keys)
+
+
+def build_model(config: TrainConfig, venv):
+    import torch
+    from stable_baselines3 import PPO, SAC, HerReplayBuffer
+
+    policy = "MultiInputPolicy" if config.observation == "goal" else "MlpPolicy"
+    arch = list(config.net_arch)
+    if config.algo == "ppo":
+        return PPO(policy, venv, learning_rate=config.learning_rate, n_steps=config.n_steps,
+                   batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
+                   gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
+                   policy_kwargs={"net_arch": {"pi": arch, "vf": arch}, "activation_fn": torch.nn.Tanh,
+                                  "log_std_init": config.log_std_init},
+                   seed=config.seed, device="cpu", verbose=0)
+    her = {"replay_buffer_class": HerReplayBuffer,
+           "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"}} if config.her else {}
+    return SAC(policy, venv, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+               learning_starts=config.learning_starts, batch_size=config.sac_batch_size, gamma=config.gamma,
+               train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+               policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu", verbose=0, **her)
+
+
+def _curriculum_callback():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CurriculumCallback(BaseCallback):
+        """Tells every training env the share of training done, at the start of each rollout."""
+
+        def __init__(self, total: int):
+            super().__init__()
+            self.total = total
+
+        def _set(self) -> None:
+            progress = min(1.0, self.num_timesteps / self.total)
+            self.training_env.env_method("set_progress", progress)
+            self.logger.record("curriculum/progress", progress)
+            self.logger.record("curriculum/offset_scale", self.training_env.env_method("offset_scale")[0])
+
+        def _on_training_start(self) -> None:
+            self._set()
+
+        def _on_rollout_start(self) -> None:
+            self._set()
+
+        def _on_step(self) -> bool:
+            if self.model.__class__.__name__ == "SAC" and self.n_calls % 1000 == 0:
+                self._set()
+            return True
+
+    return CurriculumCallback
+
+
+def tensorboard_available() -> bool:
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def policy_config(config: TrainConfig) -> dict:
+    """What `controllers.learned.LearnedController` reads beside the model zip."""
+    task, robot = dock_env.TaskSpec(), dock_env.RobotSpec()
+    return {"algo": config.algo, "observation": config.observation, "features_version": FEATURES_VERSION,
+            "features": list(FEATURE_NAMES) if config.observation != "scan" else "scan ranges",
+            "deadzone": config.deadzone, "normalize": config.normalize, "her": config.her,
+            "net_arch": list(config.net_arch),
+            "task": {"stop_distance": task.stop_distance, "control_dt": task.control_dt},
+            "robot": {"v_max": robot.v_max, "omega_max": robot.omega_max},
+            "env": {"id": dock_env.ENV_ID, "scenarios": list(config.scenarios), "localizer": config.localizer,
+                    "oracle": {"sigma_xy": config.oracle_sigma_xy, "sigma_yaw_deg": config.oracle_sigma_yaw_deg,
+                               "dropout": config.oracle_dropout},
+                    "lidar": {"range_sigma": config.lidar_range_sigma, "dropout": config.lidar_dropout},
+                    "start_y_max": config.start_y_max, "start_yaw_max_deg": config.start_yaw_max_deg,
+                    "curriculum": config.curriculum},
+            "train_config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
+
+
+def _model_bytes(model) -> bytes:
+    buffer = io.BytesIO()
+    model.save(buffer)
+    return buffer.getvalue()
+
+
+def save_policy(stem: str | Path, model, venv, config: TrainConfig, extra: dict | None = None) -> Path:
+    """Write STEM.zip, STEM.json and (if normalising) STEM.vecnormalize.pkl atomically; return the zip path."""
+    zip_path = Path(str(stem) + ".zip")
+    write_atomic(zip_path, _model_bytes(model))
+    if config.normalize:
+        write_atomic(vecnormalize_path(zip_path), pickle.dumps(venv))
+    write_json(config_path(zip_path), {**policy_config(config), **(extra or {})})
+    return zip_path
+
+
+def train(config: TrainConfig, out: str | Path, export: str | Path | None = None, verbose: bool = True) -> dict:
+    """Train, evaluate during training, save and (optionally) export; returns the train.json record."""
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.logger import configure
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.torch_threads)
+    command = config.command(out, export)
+    venv = build_vec_env(config, config.n_envs, training=True)
+    if config.normalize:
+        venv = _normalize(config, venv, training=True)
+    model = build_model(config, venv)
+    formats = ["csv"] + (["tensorboard"] if tensorboard_available() else [])
+    if verbose:
+        formats.insert(0, "stdout")
+    model.set_logger(configure(str(out / "logs"), formats))
+    callbacks = [_curriculum_callback()(config.timesteps)]
+    eval_env = None
+    if config.eval_freq:
+        eval_env = build_vec_env(config, 1, training=False)
+        if config.normalize:
+            eval_env = _normalize(config, eval_env, training=False)
+        eval_env.seed(config.seed + 10_000)
+        callbacks.append(EvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
+                                      eval_freq=max(1, config.eval_freq // config.n_envs),
+                                      log_path=str(out / "eval"), best_model_save_path=str(out / "best"),
+                                      deterministic=True, verbose=0))
+    if config.checkpoint_freq:
+        callbacks.append(CheckpointCallback(save_freq=max(1, config.checkpoint_freq // config.n_envs),
+                                            save_path=str(out / "checkpoints"), name_prefix="model",
+                                            save_vecnormalize=config.normalize))
+    start = time.perf_counter()
+    model.learn(total_timesteps=config.timesteps, callback=CallbackList(callbacks), progress_bar=False)
+    wall = time.perf_counter() - start
+    record = {"command": command, "wall_time_s": wall, "timesteps": int(model.num_timesteps),
+              "steps_per_s": model.num_timesteps / wall, "torch_threads": torch.get_num_threads(),
+              "vec_env": config.vec_env, "n_envs": config.n_envs,
+              "log_formats": [f for f in formats if f != "stdout"],
+              "final_eval_success_rate": _last_eval_success(out)}
+    if "tensorboard" not in formats:
+        record["note"] = "tensorboard is not installed: CSV logs only (logs/progress.csv)"
+    zip_path = save_policy(out / "model", model, venv, config, {"training": record})
+    if export is not None:
+        save_policy(export, model, venv, config, {"training": record})
+    venv.close()
+    if eval_env is not None:
+        eval_env.close()
+    write_json(out / "train.json", manifest(**record, seed=config.seed, model=str(zip_path),
+                                            config=policy_config(config)["train_config"]))
+    return record
+
+
+def _last_eval_success(out: Path) -> float | None:
+    path = out / "eval" / "evaluations.npz"
+    if not path.is_file():
+        return None
+    with np.load(path) as data:
+        if "successes" not in data or len(data["successes"]) == 0:
+            return None
+        return float(np.mean(data["successes"][-1]))
+
+
+def measure_throughput(config: TrainConfig, timesteps: int = 20_000, repeats: int = 3) -> dict:
+    """Training env steps per second (no evaluation, no checkpoints) in ``repeats`` short runs, beside
+    the adapted vec env alone under random actions, measured in the same process."""
+    import torch
+
+    torch.set_num_threads(config.torch_threads)
+    config = replace(config, timesteps=timesteps, eval_freq=0, checkpoint_freq=0,
+                     learning_starts=min(config.learning_starts, timesteps // 4))
+    runs, env_only = [], []
+    for k in range(repeats):
+        venv = build_vec_env(config, config.n_envs, training=True)
+        venv.seed(config.seed + k)
+        venv.reset()
+        rng = np.random.default_rng(k)
+        n = max(1, timesteps // (4 * config.n_envs))
+        start = time.perf_counter()
+        for _ in range(n):
+            venv.step(rng.uniform(-1, 1, (config.n_envs, 2)).astype(np.float32))
+        env_only.append(n * config.n_envs / (time.perf_counter() - start))
+        if config.normalize:
+            venv = _normalize(config, venv, training=True)
+        model = build_model(replace(config, seed=config.seed + k), venv)
+        start = time.perf_counter()
+        model.learn(total_timesteps=timesteps, progress_bar=False)
+        runs.append(model.num_timesteps / (time.perf_counter() - start))
+        venv.close()
+    return {"algo": config.algo, "observation": config.observation, "n_envs": config.n_envs,
+            "vec_env": config.vec_env, "torch_threads": torch.get_num_threads(), "timesteps": timesteps,
+            "train_steps_per_s": runs, "train_steps_per_s_median": statistics.median(runs),
+            "env_steps_per_s": env_only, "env_steps_per_s_median": statistics.median(env_only)}
+
+
+# ---------------------------------------------------------------------------------------- CLI
+_HELP = {"algo": "ppo or sac", "observation": "env observation mode", "timesteps": "total env steps",
+         "n_envs": "vectorised envs", "scenarios": "comma-separated training scenarios",
+         "localizer": "oracle (fast; noise below) or gr/cl (slow: a scan per step)",
+         "curriculum": "widen start offsets and unlock scenarios over the first curriculum_fraction",
+         "her": "HerReplayBuffer (needs --algo sac --obs goal)", "normalize": "VecNormalize observations",
+         "deadzone": "action dead zone width (stop = outputs within it)",
+         "eval_freq": "timesteps between evaluations (0: off)", "checkpoint_freq": "timesteps between checkpoints"}
+
+
+def _tuple_parser(kind):
+    def parse(text: str):
+        try:
+            return tuple(kind(t) for t in text.split(",") if t.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated {kind.__name__}s, got {text!r}") from None
+
+    return parse
+
+
+def add_train_arguments(parser: argparse.ArgumentParser) -> None:
+    """One option per TrainConfig field (``--obs`` for ``observation``), plus --out and --export."""
+    parser.add_argument("--out", required=True, help="output directory (model, logs, checkpoints)")
+    parser.add_argument("--export", default=None, metavar="STEM",
+                        help="also write the policy to STEM.zip/.json/.vecnormalize.pkl, e.g. "
+                             "controllers/policies/ppo_cartdock")
+    parser.add_argument("--throughput", type=int, default=0, metavar="REPEATS",
+                        help="instead of training, time REPEATS short runs of --timesteps steps; "
+                             "writes OUT/throughput.json")
+    defaults = TrainConfig()
+    for f in fields(TrainConfig):
+        default = getattr(defaults, f.name)
+        flag = "--obs" if f.name == "observation" else "--" + f.name.replace("_", "-")
+        kwargs = {"dest": f.name, "default": default, "help": _HELP.get(f.name, " ")}
+        if f.name == "algo":
+            kwargs["choices"] = ALGOS
+        elif f.name == "observation":
+            kwargs["choices"] = OBSERVATION_MODES
+        if isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
+        elif isinstance(default, tuple):
+            kind = int if f.name == "net_arch" else str
+            parser.add_argument(flag, type=_tuple_parser(kind), **kwargs)
+        else:
+            parser.add_argument(flag, type=type(default), **kwargs)
+    parser.epilog = ("The shipped policy: see controllers/policies/README.md for its exact command.")
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    return TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
+
+
+def main_train(args: argparse.Namespace) -> int:
+    """``cartdock train``."""
+    config = config_from_args(args)
+    if args.throughput:
+        record = measure_throughput(config, timesteps=config.timesteps, repeats=args.throughput)
+        write_json(Path(args.out) / "throughput.json", manifest(**record, config=asdict(config)))
+        print(f"{config.algo}: median {record['train_steps_per_s_median']:.0f} training env steps/s over "
+              f"{args.throughput} runs of {config.timesteps} steps ({record['train_steps_per_s']}); "
+              f"env alone {record['env_steps_per_s_median']:.0f} steps/s")
+        return 0
+    record = train(config, args.out, export=args.export, verbose=False)
+    success = record["final_eval_success_rate"]
+    print(f"trained {record['timesteps']} steps in {record['wall_time_s']:.0f} s "
+          f"({record['steps_per_s']:.0f} steps/s); last evaluation success rate: "
+          f"{'-' if success is None else f'{100 * success:.0f} %'}")
+    print(f"wrote {args.out}/model.zip, model.json" + (", model.vecnormalize.pkl" if config.normalize else "")
+          + (f"; exported {args.export}.zip" if args.export else ""))
+    return 0
+
+
+__all__ = ["CurriculumEnv", "TrainConfig", "build_vec_env", "measure_throughput", "save_policy", "train"]
