@@ -124,8 +124,8 @@ def goal_reward(achieved_goal, desired_goal, info, task: TaskSpec, spec: RewardS
     distance, delta, dyaw = goal_distance(achieved, desired, spec.yaw_weight)
     within = task.within_tolerance(delta[..., 0], delta[..., 1], dyaw)
     infos = [info] if isinstance(info, dict) else [] if info is None else list(info)
-    collided = np.array([bool(i.get("collision", False)) for i in infos], dtype=float)
-    collided = collided.reshape(distance.shape) if collided.size == distance.size else 0.0
+    flags = np.array([bool(i.get("collision", False)) for i in infos], dtype=float)
+    collided = flags.reshape(distance.shape) if flags.size == distance.size else 0.0
     return -distance * dt + spec.success_bonus * within - spec.collision_penalty * collided
 
 
@@ -136,7 +136,7 @@ def pose_goal(pose: Pose2D) -> np.ndarray:
 class CartDockEnv(gym.Env):
     __doc__ = __doc__
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
-    _modes = ("estimate", "scan")
+    _modes: tuple[str, ...] = ("estimate", "scan")
 
     def __init__(self, scenario: str = "SC", localizer="oracle", observation: str = "estimate",
                  render_mode: str | None = None, cart: CartSpec | None = None,
@@ -378,7 +378,7 @@ class CartDockGoalEnv(CartDockEnv):
     as goal-conditioned.
     """
 
-    _modes = ("goal",)
+    _modes: tuple[str, ...] = ("goal",)
 
     def __init__(self, observation: str = "goal", **kwargs):
         super().__init__(observation=observation, **kwargs)

@@ -39,10 +39,9 @@ class CartEstimate:
         """Equal pose and covariance; ``debug`` is diagnostic and not compared."""
         if not isinstance(other, CartEstimate):
             return NotImplemented
-        if (self.covariance is None) != (other.covariance is None):
-            return False
-        same_cov = self.covariance is None or np.array_equal(self.covariance, other.covariance)
-        return self.pose == other.pose and bool(same_cov)
+        if self.covariance is None or other.covariance is None:
+            return self.pose == other.pose and self.covariance is other.covariance
+        return self.pose == other.pose and bool(np.array_equal(self.covariance, other.covariance))
 
     __hash__ = None  # type: ignore[assignment]
 

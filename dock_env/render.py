@@ -29,7 +29,7 @@ class SceneView:
         self.width = int(round((self.x_max - self.x_min) * pixels_per_m))
         self.height = int(round((self.y_max - self.y_min) * pixels_per_m))
 
-    def to_pixels(self, points: np.ndarray) -> np.ndarray:
+    def to_pixels(self, points) -> np.ndarray:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         u = (pts[:, 0] - self.x_min) * self.scale
         v = (self.y_max - pts[:, 1]) * self.scale

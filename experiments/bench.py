@@ -14,7 +14,7 @@ import numpy as np
 import dock_env  # noqa: F401  (registers CartDock-v0)
 from experiments.io import manifest, write_json
 
-ENV_CASES = {
+ENV_CASES: dict[str, dict] = {
     "estimate+oracle": {"observation": "estimate", "localizer": "oracle"},
     "scan": {"observation": "scan", "localizer": None},
     "estimate+gr": {"observation": "estimate", "localizer": "gr"},
@@ -28,8 +28,9 @@ def steps_per_second(make, n_steps: int, repeats: int, seed: int = 0) -> dict:
     rates = []
     for r in range(repeats):
         rng = np.random.default_rng(seed + r)
-        actions = rng.uniform(-1, 1, (n_steps, *env.action_space.shape)).astype(np.float32)
+        actions: np.ndarray
         if isinstance(env.action_space, gym.spaces.Box):
+            actions = rng.uniform(-1, 1, (n_steps, *env.action_space.shape)).astype(np.float32)
             actions[:, 0] = np.abs(actions[:, 0])  # mostly forward: CartDock episodes reach the cart
         else:
             actions = rng.integers(0, env.action_space.n, n_steps)
@@ -53,7 +54,7 @@ def _highway_parking():
 
 
 def bench_envs(n_steps: int = 2000, repeats: int = 5, scenario: str = "DC") -> dict:
-    results = {"reference": {"CartPole-v1": steps_per_second(lambda: gym.make("CartPole-v1"), n_steps, repeats)}}
+    results: dict = {"reference": {"CartPole-v1": steps_per_second(lambda: gym.make("CartPole-v1"), n_steps, repeats)}}
     if importlib.util.find_spec("highway_env") is not None:
         results["reference"]["highway-env parking-v0"] = steps_per_second(_highway_parking, max(n_steps // 10, 50),
                                                                           repeats)
@@ -65,7 +66,7 @@ def bench_envs(n_steps: int = 2000, repeats: int = 5, scenario: str = "DC") -> d
             continue
         results[f"CartDock-v0 {scenario} {name}"] = steps_per_second(
             lambda kw=kwargs: gym.make("CartDock-v0", scenario=scenario, **kw), n_steps, repeats)
-    parking = results["reference"]["highway-env parking-v0"]
+    parking: dict | str = results["reference"]["highway-env parking-v0"]
     if isinstance(parking, dict):
         for key, value in list(results.items()):
             if key.startswith("CartDock"):

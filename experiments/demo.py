@@ -12,6 +12,7 @@ import numpy as np
 
 import controllers
 from dock_env import PAPER_START_OFFSETS
+from dock_env.env import CartDockEnv
 from experiments.io import manifest, write_atomic, write_json
 
 
@@ -19,10 +20,11 @@ def run_demo(out: str | Path, scenario: str = "DC", localizer: str = "oracle", s
              start_offset=PAPER_START_OFFSETS[0], gif_every: int = 2) -> dict:
     """Dock once, write ``demo.png`` (final frame), ``demo.gif`` and ``demo.json``; return the summary."""
     out = Path(out)
-    env = gym.make("CartDock-v0", scenario=scenario, localizer=localizer, render_mode="rgb_array")
+    env = gym.make("CartDock-v0", scenario=scenario, localizer=localizer)
+    sim: CartDockEnv = env.unwrapped  # type: ignore[assignment]
     controller = controllers.make("pid")
     obs, info = env.reset(seed=seed, options={"start_offset": start_offset})
-    frames = [env.render()]
+    frames = [sim.render_frame()]
     done, steps = False, 0
     while not done:
         action, _ = controller.predict(obs, episode_start=np.array([steps == 0]))
@@ -30,12 +32,12 @@ def run_demo(out: str | Path, scenario: str = "DC", localizer: str = "oracle", s
         steps += 1
         done = terminated or truncated
         if steps % gif_every == 0 or done:
-            frames.append(env.render())
+            frames.append(sim.render_frame())
     env.close()
     buffer = io.BytesIO()
     iio.imwrite(buffer, np.stack(frames), extension=".gif", duration=100 * gif_every, loop=0)
     write_atomic(out / "demo.gif", buffer.getvalue())
-    write_atomic(out / "demo.png", iio.imwrite("<bytes>", frames[-1], extension=".png"))
+    write_atomic(out / "demo.png", bytes(iio.imwrite("<bytes>", frames[-1], extension=".png")))
     x_err, y_err, yaw_err = info["errors"]
     summary = {"scenario": scenario, "localizer": localizer, "controller": "pid", "seed": seed,
                "start_offset": list(start_offset), "steps": steps, "success": bool(info["is_success"]),

@@ -27,8 +27,8 @@ import numpy as np
 import pandas as pd
 
 import controllers
-from controllers.pid import robot_in_stop
 import dock_env
+from controllers.pid import robot_in_stop
 from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS, LidarSpec
 from experiments.io import write_atomic
 
@@ -43,7 +43,7 @@ CONTROLLER_SPECS = {
 LOCALIZERS = ("gr", "cl", "oracle")
 CONDITIONS = ("paper", "hard")
 # The harder set: noisier, lossier lidars and starts up to +-100 mm / +-20 deg.
-HARD_LIDAR = {"range_sigma": 0.005, "range_sigma_per_m": 0.005, "dropout": 0.10}
+HARD_LIDAR: dict = {"range_sigma": 0.005, "range_sigma_per_m": 0.005, "dropout": 0.10}
 HARD_OFFSET_LIMITS = (0.10, math.radians(20.0))
 TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller", "start_y_mm", "start_yaw_deg",
                  "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",
