@@ -358,8 +358,9 @@ def plot_trajectories(trajectories: pd.DataFrame | Iterable[dict[str, Any]], out
 
     One column per scenario; top row the path in the stop frame (x_mm horizontal, y_mm vertical,
     the stop point at the origin), bottom row yaw_deg against t_s. GR solid, CL dashed (others
-    dotted). Red dashed: the +-35 mm and +-4 deg tolerance; green: the goal. ``trial_ids`` restricts
-    the plot to those trials; by default every trial in ``trajectories`` is drawn.
+    dotted), an x at the stop pose. Red dashed: the +-35 mm and +-4 deg tolerance; green: the goal.
+    ``trial_ids`` restricts the plot to those trials; by default every trial in ``trajectories`` is
+    drawn.
     """
     df = validate_trajectories(trajectories)
     if trial_ids is not None:
@@ -381,6 +382,8 @@ def plot_trajectories(trajectories: pd.DataFrame | Iterable[dict[str, Any]], out
                 lab = None if m in labelled else _display(m)
                 labelled.add(m)
                 ax_p.plot(tr["x_mm"], tr["y_mm"], ls, color=edge[m], lw=1.3, label=lab)
+                if len(tr):  # the stop pose; also shows a robot that never moved
+                    ax_p.plot(tr["x_mm"].iloc[-1], tr["y_mm"].iloc[-1], "x", color=edge[m], ms=6)
                 ax_y.plot(tr["t_s"], tr["yaw_deg"], ls, color=edge[m], lw=1.3)
         tol_p, tol_y = paper.TOLERANCE["position_mm"], paper.TOLERANCE["yaw_deg"]
         for ax, tol in ((ax_p, tol_p), (ax_y, tol_y)):

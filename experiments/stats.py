@@ -610,7 +610,7 @@ def _effect_tests(d: _Design, within: str) -> dict[str, Any]:
         p = _num(np.squeeze(ft.pvalue))
         entry.update({"F": _num(np.squeeze(ft.fvalue)), "df_num": float(ft.df_num), "df_den": float(ft.df_denom),
                       "p": p, "stars": stars(p)})
-        pairs = []
+        pairs: list[dict[str, Any]] = []
         for (a, ca), (b, cb) in itertools.combinations(zip(levels, cols, strict=True), 2):
             r = np.zeros(k)
             r[ca], r[cb] = 1.0, -1.0
@@ -618,12 +618,13 @@ def _effect_tests(d: _Design, within: str) -> dict[str, Any]:
             pairs.append({"a": a, "b": b, "diff": _num(np.squeeze(tt.effect)), "se": _num(np.squeeze(tt.sd)),
                           "t": _num(np.squeeze(tt.tvalue)), "df": float(tt.df_denom),
                           "p_raw": _num(np.squeeze(tt.pvalue))})
-        raw = [pr["p_raw"] for pr in pairs]
-        if all(x is not None for x in raw):
-            adj = raw if len(raw) == 1 else _holm(raw)  # a family of one needs no adjustment
+        raw: list[float | None] = [pr["p_raw"] for pr in pairs]
+        known = [x for x in raw if x is not None]
+        if len(known) == len(raw):
+            adj = known if len(known) == 1 else _holm(known)  # a family of one needs no adjustment
             for pr, pa in zip(pairs, adj, strict=True):
                 pr["p_adj"] = _num(pa)
-                pr["stars"] = stars(pr["p_adj"])
+                pr["stars"] = stars(_num(pa))
         else:
             for pr in pairs:
                 pr.update({"p_adj": None, "stars": "", "reason": "a p-value in the family is undefined"})
@@ -739,9 +740,9 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
         out["controllers"] = sorted(df["controller"].unique().tolist())
     if anova_methods is None:
         labs = out["methods"]
-        pair = [_find(labs, method), _find(labs, baseline)]
-        if pair[0] is not None and pair[1] is not None and pair[0] != pair[1]:
-            anova_methods = pair  # the compared pair (GR vs CL for the paper)
+        m_lab, b_lab = _find(labs, method), _find(labs, baseline)
+        if m_lab is not None and b_lab is not None and m_lab != b_lab:
+            anova_methods = [m_lab, b_lab]  # the compared pair (GR vs CL for the paper)
     for err in ERROR_COLUMNS:
         d = _design(df, err, anova_methods, absolute)
         out["assumptions"][err] = _assumptions_from_design(d)
