@@ -265,7 +265,9 @@ class LearnedController:
         self.algo, self.path = algo, zip_path
         self.observation_mode = self.config.get("observation", "estimate")
         self.deadzone = float(self.config.get("deadzone", DEFAULT_DEADZONE))
-        self.model = _algo_class(algo).load(zip_path, device=device)
+        # SAC: no replay buffer is needed to act (and a HER buffer could not be built without an env)
+        custom = {"buffer_size": 1, "replay_buffer_class": None, "replay_buffer_kwargs": {}} if algo == "sac" else None
+        self.model = _algo_class(algo).load(zip_path, device=device, custom_objects=custom)
         self.normalizer = None
         if self.config.get("normalize", False):
             vn_file = vecnormalize_path(zip_path)

@@ -113,6 +113,10 @@ class TrainConfig:
             raise ValueError(f"unknown observation {self.observation!r}; valid: {', '.join(OBSERVATION_MODES)}")
         if self.her and (self.algo != "sac" or self.observation != "goal"):
             raise ValueError("TrainConfig.her needs algo='sac' and observation='goal'")
+        if self.her and self.learning_starts < self.n_envs * dock_env.TaskSpec().max_steps:
+            raise ValueError("TrainConfig.learning_starts must be >= n_envs * max_steps "
+                             f"({self.n_envs * dock_env.TaskSpec().max_steps}) with her: HER samples only "
+                             "from finished episodes")
         if self.vec_env not in ("dummy", "subproc"):
             raise ValueError(f"TrainConfig.vec_env must be 'dummy' or 'subproc', got {self.vec_env!r}")
         if self.localizer not in TRAIN_LOCALIZERS:

@@ -1,0 +1,200 @@
+import math
+import shlex
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import controllers
+import dock_env
+from controllers import learned
+from controllers.pid import carry_forward, robot_in_stop
+from dock_env import PAPER_START_OFFSETS, Pose2D
+from experiments.cli import build_parser
+from experiments.train import CurriculumEnv, TrainConfig, config_from_args, train
+
+TINY = {"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1, "eval_freq": 128,
+        "eval_episodes": 1, "checkpoint_freq": 128, "net_arch": (16, 16)}
+
+
+@pytest.fixture(scope="module")
+def tiny_ppo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ppo")
+    record = train(TrainConfig(**TINY), out, export=out / "exported", verbose=False)
+    return out, record
+
+
+def _valid_actions(actions, shape):
+    assert actions.shape == shape and actions.dtype == np.float32
+    assert np.all(np.isfinite(actions)) and np.all(np.abs(actions) <= 1.0)
+
+
+def test_training_smoke_saves_and_reloads_a_model_that_predicts_valid_actions(tiny_ppo):
+    out, record = tiny_ppo
+    for name in ("model.zip", "model.json", "model.vecnormalize.pkl", "train.json", "logs/progress.csv",
+                 "best/best_model.zip", "eval/evaluations.npz", "exported.zip", "exported.json"):
+        assert (out / name).is_file(), name
+    assert list((out / "checkpoints").glob("model_*_steps.zip"))
+    assert record["timesteps"] >= 256 and record["command"].startswith("cartdock train --algo ppo")
+    policy = controllers.make("ppo", path=out / "model.zip")
+    env = gym.make("CartDock-v0", scenario="SC")
+    obs, _ = env.reset(seed=0)
+    action, state = policy.predict(obs, episode_start=[True])
+    _valid_actions(action, (2,))
+    assert state is None
+    batch, _ = policy.predict(np.stack([obs, obs, obs]), episode_start=np.ones(3, bool))
+    _valid_actions(batch, (3, 2))
+    np.testing.assert_array_equal(batch[0], batch[2])
+    # the same stem without ".zip" names the same policy
+    again, _ = controllers.make("ppo", path=out / "exported").predict(obs, episode_start=[True])
+    np.testing.assert_array_equal(action, again)
+
+
+@pytest.mark.parametrize("observation, her", [("estimate", False), ("goal", True)])
+def test_sac_smoke_with_and_without_her(tmp_path, observation, her):
+    config = TrainConfig(algo="sac", observation=observation, her=her, timesteps=450 if her else 200,
+                         n_envs=1 if her else 2, learning_starts=400 if her else 64,
+                         sac_batch_size=32, eval_freq=0, checkpoint_freq=0, net_arch=(16, 16),
+                         normalize=not her)
+    train(config, tmp_path, verbose=False)
+    policy = controllers.make("sac", path=tmp_path / "model.zip")
+    env = gym.make("CartDock-v0", scenario="SW")
+    result = controllers.run_trial(env, policy, seed=1, start_offset=PAPER_START_OFFSETS[0], max_steps=20)
+    assert np.all(np.isfinite(result.actions)) and np.all(np.abs(result.actions) <= 1)
+
+
+def test_the_controller_sees_what_the_policy_saw_in_training(tiny_ppo):
+    """LearnedController on the raw env == the model on the training wrapper (same features, dead zone,
+    normalisation)."""
+    out, _ = tiny_ppo
+    policy = controllers.make("ppo", path=out / "model.zip")
+    raw = gym.make("CartDock-v0", scenario="DC")
+    wrapped = learned.PolicyAdapterWrapper(gym.make("CartDock-v0", scenario="DC"), policy.deadzone)
+    obs_raw, _ = raw.reset(seed=3)
+    obs_w, _ = wrapped.reset(seed=3)
+    start = True
+    for _ in range(30):
+        action, _ = policy.predict(obs_raw, episode_start=[start])
+        start = False
+        model_action, _ = policy.model.predict(policy.normalizer.normalize_obs(obs_w[None]), deterministic=True)
+        np.testing.assert_allclose(action, learned.apply_deadzone(model_action[0], policy.deadzone), atol=1e-6)
+        obs_raw, _, term, trunc, _ = raw.step(action)
+        obs_w, _, term_w, trunc_w, _ = wrapped.step(model_action[0])
+        assert (term, trunc) == (term_w, trunc_w)
+        if term or trunc:
+            break
+
+
+def test_evaluation_with_a_fixed_policy_and_seed_is_deterministic():
+    policy = controllers.make("ppo")
+    env = gym.make("CartDock-v0", scenario="TW")
+    a = controllers.run_trial(env, policy, seed=7, start_offset=PAPER_START_OFFSETS[1])
+    b = controllers.run_trial(env, controllers.make("ppo"), seed=7, start_offset=PAPER_START_OFFSETS[1])
+    assert a.steps == b.steps and a.success == b.success
+    np.testing.assert_array_equal(a.actions, b.actions)
+    np.testing.assert_array_equal(a.truth_in_stop, b.truth_in_stop)
+
+
+class RandomPolicy:
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.rng.uniform(-1, 1, 2).astype(np.float32), state
+
+
+def test_the_shipped_policy_loads_and_docks_better_than_a_random_policy():
+    policy = controllers.make("ppo")
+    assert policy.path == learned.SHIPPED["ppo"] and policy.path.stat().st_size < 1_000_000
+    assert "command" in policy.config["training"]
+    env = gym.make("CartDock-v0", scenario="SC", localizer="oracle")
+    shipped = [controllers.run_trial(env, policy, seed=k, start_offset=o).success
+               for k, o in enumerate(PAPER_START_OFFSETS)]
+    random = [controllers.run_trial(env, RandomPolicy(k), seed=k, start_offset=o, max_steps=150).success
+              for k, o in enumerate(PAPER_START_OFFSETS)]
+    assert sum(shipped) >= 2 and sum(shipped) > sum(random)
+
+
+def test_bad_arguments_give_clear_errors(tmp_path, tiny_ppo):
+    with pytest.raises(ValueError, match="pid, ppo, sac"):
+        controllers.make("dqn")
+    with pytest.raises(ValueError, match="valid: ppo, sac"):
+        learned.resolve_policy_path("dqn")
+    missing = tmp_path / "nope.zip"
+    with pytest.raises(FileNotFoundError, match="nope.zip"):
+        controllers.make("ppo", path=missing)
+    out, _ = tiny_ppo
+    lonely = tmp_path / "lonely.zip"
+    lonely.write_bytes((out / "model.zip").read_bytes())
+    with pytest.raises(FileNotFoundError, match=r"lonely\.json"):
+        controllers.make("ppo", path=lonely)
+    with pytest.raises(ValueError, match="holds a 'ppo' policy"):
+        controllers.make("sac", path=out / "model.zip")
+    with pytest.raises(ValueError, match="unknown ppo controller parameter"):
+        controllers.make("ppo", path=out / "model.zip", temperature=2)
+    with pytest.raises(ValueError, match="unknown algo 'dqn'"):
+        TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="her needs"):
+        TrainConfig(algo="ppo", her=True)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        TrainConfig(scenarios=("SC", "XX"))
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--algo", "dqn", "--out", str(tmp_path)])
+    policy = controllers.make("ppo", path=out / "model.zip")
+    for bad in (np.zeros(6), np.zeros((2, 8)), np.zeros((2, 3, 7))):
+        with pytest.raises(ValueError, match="shape"):
+            policy.predict(bad)
+
+
+def test_non_finite_observations_still_give_valid_actions(tiny_ppo):
+    policy = controllers.make("ppo", path=tiny_ppo[0] / "model.zip")
+    policy.predict(np.array([1, 1.9, 0.02, 1, 0, 0, 0], np.float32), episode_start=[True])
+    for bad in (np.nan, np.inf):
+        action, _ = policy.predict(np.array([1, bad, 0.0, 1, 0, bad, 0], np.float32))
+        _valid_actions(action, (2,))
+    assert policy.belief is not None and math.isfinite(policy.belief.x)
+
+
+def test_train_command_round_trips_through_the_cli(tmp_path):
+    config = TrainConfig(timesteps=1234, seed=5, scenarios=("SC", "TW"), curriculum=False, deadzone=0.25,
+                         net_arch=(32, 32), learning_rate=1e-3)
+    argv = shlex.split(config.command(tmp_path))[1:]
+    assert config_from_args(build_parser().parse_args(argv)) == config
+
+
+def test_dead_zone_maps_small_outputs_to_an_exact_stop():
+    a = learned.apply_deadzone(np.array([0.05, -0.29, 0.3, 1.0, -2.0]), 0.3)
+    np.testing.assert_allclose(a, [0, 0, 0, 1, -1])
+    x = np.linspace(-1, 1, 101)
+    assert np.all(np.diff(learned.apply_deadzone(x, 0.3)) >= 0)  # monotone
+    np.testing.assert_array_equal(learned.apply_deadzone(x, 0.0), x)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-3, 3), st.floats(-1, 1), st.floats(-math.pi, math.pi), st.floats(-0.4, 0.4), st.floats(-1, 1))
+def test_plain_float_geometry_matches_the_pid_controllers(x, y, yaw, v, omega):
+    cart = Pose2D(x, y, yaw)
+    s = robot_in_stop(cart, 0.7)
+    np.testing.assert_allclose(learned._robot_in_stop((x, y, yaw), 0.7), (s.x, s.y, s.yaw), atol=1e-9)
+    c = carry_forward(cart, v, omega, 0.1)
+    got = learned._carry_forward((x, y, yaw), v, omega, 0.1)
+    np.testing.assert_allclose(got[:2], (c.x, c.y), atol=1e-9)
+    assert abs(dock_env.wrap_angle(got[2] - c.yaw)) < 1e-9
+
+
+def test_curriculum_env_widens_offsets_and_unlocks_scenarios():
+    env = CurriculumEnv(("SC", "TW"), start_y_max=0.1, start_yaw_max=0.3, curriculum=True, curriculum_fraction=0.5,
+                        curriculum_start=0.2, progress=0.0)
+    env.reset(seed=0)
+    assert env.offset_scale() == pytest.approx(0.2) and env.scenario_choices() == (0,)
+    env.set_progress(1.0)
+    assert env.offset_scale() == 1.0 and env.scenario_choices() == (0, 1)
+    seen = set()
+    for _ in range(20):
+        _, info = env.reset()
+        seen.add(info["scenario"])
+        y, yaw = env.active.unwrapped.scene.params["start_offset"]
+        assert abs(y) <= 0.1 and abs(yaw) <= 0.3
+    assert seen == {"SC", "TW"}
