@@ -1,7 +1,12 @@
 """CL, the paper's clustering baseline (IV-B, Fig. 5): DBSCAN -> line modelling -> cart estimation.
 
 1. Clustering: DBSCAN (scikit-learn) with eps = gap_max (paper: 30 cm, the largest gap between
-   points of one rail seen at an angle) groups the scan; of the clusters with at least
+   points of one rail seen at an angle) groups the scan. With eps that large a dense scan gives
+   every point hundreds of neighbours, so by default DBSCAN runs on the occupied cells of a grid
+   of ``cell`` metres (their mean points), each weighted by its point count (``sample_weight``):
+   core-point counts stay those of the points, and memberships can differ from point-level
+   DBSCAN only for gaps within a cell diagonal of eps. ``cell = 0`` clusters the points
+   themselves (exact, slower). Of the clusters with at least
    ``min_cluster_size`` points, the two with the highest point density are cluster_L and cluster_R,
    left being the one with the larger mean y. The paper does not define density; it is read here
    as the number of points of the cluster (DBSCAN clusters are density-connected sets, and the
@@ -27,6 +32,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import sklearn
 from sklearn.cluster import DBSCAN
 
 from dock_env.geometry import Pose2D, compose
@@ -40,6 +46,7 @@ class CLParams:
     """CL settings; gap_max is the paper's, the others are assumed."""
 
     gap_max: float = 0.30  # m, DBSCAN eps (paper: 30 cm)
+    cell: float = 0.02  # m, grid cell DBSCAN runs on; 0 = on the points themselves (assumed)
     min_samples: int = 3  # DBSCAN core-point neighbourhood size (assumed)
     min_cluster_size: int = 5  # smaller clusters are never rails (assumed)
     max_range: float = 6.0  # m, points farther from the robot are ignored (assumed)
@@ -47,25 +54,38 @@ class CLParams:
 
     def __post_init__(self) -> None:
         check_params(self, {
-            "gap_max": ("> 0", positive), "min_samples": ("an int >= 1", positive_int),
+            "gap_max": ("> 0", positive),
+            "cell": (">= 0 and < gap_max / 2", lambda v: 0 <= v < self.gap_max / 2),
+            "min_samples": ("an int >= 1", positive_int),
             "min_cluster_size": ("an int >= 2", lambda v: positive_int(v) and v >= 2),
             "max_range": ("> 0", positive), "max_points": ("an int >= 2", lambda v: positive_int(v) and v >= 2),
         })
 
 
-def cluster_points(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
-    """DBSCAN labels (N,), -1 for noise."""
-    return DBSCAN(eps=eps, min_samples=min_samples).fit_predict(points)
+def cluster_points(points: np.ndarray, eps: float, min_samples: int, cell: float) -> np.ndarray:
+    """DBSCAN labels (N,), -1 for noise; on weighted grid cells when ``cell`` > 0 (see the module docstring).
+
+    The inputs are validated here already, so scikit-learn's own per-call validation is skipped.
+    """
+    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        dbscan = DBSCAN(eps=eps, min_samples=min_samples)
+        if cell <= 0:
+            return dbscan.fit_predict(points)
+        ij = np.floor(points / cell).astype(np.int64)
+        ij -= ij.min(axis=0)
+        _, cell_of, counts = np.unique(ij[:, 0] * (ij[:, 1].max() + 1) + ij[:, 1], return_inverse=True,
+                                       return_counts=True)
+        centres = np.stack([np.bincount(cell_of, points[:, k]) for k in range(2)], axis=1) / counts[:, None]
+        return dbscan.fit_predict(centres, sample_weight=counts)[cell_of]
 
 
 def select_clusters(points: np.ndarray, labels: np.ndarray, min_size: int) -> tuple[int, int] | None:
     """(left, right) labels of the two largest clusters of at least ``min_size`` points, or None."""
-    ids, counts = np.unique(labels[labels >= 0], return_counts=True)
-    big = counts >= min_size
-    ids, counts = ids[big], counts[big]
+    counts = np.bincount(labels[labels >= 0])
+    ids = np.flatnonzero(counts >= min_size)
     if len(ids) < 2:
         return None
-    a, b = ids[np.argsort(-counts, kind="stable")[:2]]
+    a, b = ids[np.argsort(-counts[ids], kind="stable")[:2]]
     mean_y = [points[labels == k, 1].mean() for k in (a, b)]
     return (int(a), int(b)) if mean_y[0] >= mean_y[1] else (int(b), int(a))
 
@@ -110,7 +130,7 @@ class CLLocalizer:
         pts = clean_points(points, p.max_range, p.max_points)
         if len(pts) < 2 * p.min_cluster_size:
             return None
-        labels = cluster_points(pts, p.gap_max, p.min_samples)
+        labels = cluster_points(pts, p.gap_max, p.min_samples, p.cell)
         selected = select_clusters(pts, labels, p.min_cluster_size)
         if selected is None:
             return None

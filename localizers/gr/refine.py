@@ -22,7 +22,7 @@ v to the left; w = rail_gap, t = leg_length, l = rail_length; side s = +1 left, 
    among those points (ties: nearest the robot); each leg with at least ``min_leg_points``
    points in it gives its median u, and u_mouth is the mean over the legs, with
    var = mean_legs((1.4826 MAD)^2 / n) / n_legs. The rails are then refitted without the points
-   at the mouth corner (u < u_mouth + band) and the mouth measured again in the new frame.
+   at the mouth corner (u < u_mouth + band).
 4. Far ends, when no leg is visible (the robot is already entering): each rail's points are split
    at gaps wider than ``max_gap`` (the paper's gap_max) and the run with most points is the rail.
    Its last point lies within one sample spacing s (the gap between its two farthest points)
@@ -168,6 +168,8 @@ def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
     u_lim = (-half_l - cfg.mouth_search, 3 * half_l)
     frame = compose(pose, cart.rail_centre)
     q = to_frame(points, frame)
+    near = (q[:, 0] >= u_lim[0]) & (q[:, 0] <= u_lim[1]) & (np.abs(q[:, 1]) <= cart.half_width + 2 * cfg.band)
+    points, q = points[near], q[near]  # every later step looks only at the cart's neighbourhood
     rails = fit_rails(q, rail_masks(q, cart, cfg.band, *u_lim), cart)
     if rails is None:
         return None
@@ -175,11 +177,11 @@ def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
     q = to_frame(points, frame)
     mouth = mouth_position(q, cart, cfg)
     if mouth is not None:
+        # the refit turns the frame by a few 1e-4 rad: the legs' u (at v = +-w/2 +- t/2) moves by
+        # micrometres, and in opposite directions on the two sides, so the mouth is not re-measured
         inner = fit_rails(q, rail_masks(q, cart, cfg.band, mouth[0] + cfg.band, u_lim[1]), cart)
         if inner is not None:
             rails, frame = inner, _shift(frame, inner, 0.0)
-            q = to_frame(points, frame)
-            mouth = mouth_position(q, cart, cfg) or mouth
         u_mouth, var_u, legs = mouth
         du, evidence = u_mouth + half_l, "legs"
     else:
