@@ -21,7 +21,9 @@ class TrialResult:
 
     ``truth_in_stop``: the true robot pose in S. ``truth_cart`` / ``raw_estimates`` /
     ``beliefs``: true, localizer-estimated (NaN: none) and controller-believed (NaN: none, or a
-    controller without a ``belief``) pose of C in R. ``stop_errors``: truth_in_stop at the end.
+    controller without a ``belief``) pose of C in R. ``stop_errors``: the robot in S where it
+    stopped at the stop point (in pin mode, ``TaskSpec(dock_to_pin=True)``, the first stop; else
+    the end). ``pin_errors``: the robot in C at the end.
     """
 
     success: bool
@@ -30,6 +32,7 @@ class TrialResult:
     steps: int
     final_phase: str
     stop_errors: tuple[float, float, float]
+    pin_errors: tuple[float, float, float]
     times: np.ndarray
     truth_in_stop: np.ndarray
     truth_cart: np.ndarray
@@ -86,7 +89,8 @@ def run_trial(env, controller, seed: int, start_offset=None, max_steps: int | No
     beliefs.append(_row(getattr(controller, "belief", None)))
     return TrialResult(
         success=bool(info["is_success"]), collided=bool(info["collision"]), terminated=bool(terminated),
-        steps=steps, final_phase=str(info["phase"]), stop_errors=_row(info["truth"]),
+        steps=steps, final_phase=str(info["phase"]), stop_errors=_row(info["stop_errors"] or info["truth"]),
+        pin_errors=_row(info["pin_errors"]),
         times=np.arange(steps + 1) * dt, truth_in_stop=np.array(truth), truth_cart=np.array(cart),
         raw_estimates=np.array(raw), beliefs=np.array(beliefs), actions=np.array(actions).reshape(-1, 2),
         loc_ms=np.array(loc_ms))

@@ -18,7 +18,10 @@ has curvature kappa = 2 g_y / (g_x^2 + g_y^2). A PID on the lateral error y_s tr
 Speed profile: v = v_max min(1, dist / slow_distance), floored at v_min, times cos(yaw_s) to slow
 down while badly misaligned; phases approach (dist > align_distance) -> align (look-ahead shrinks
 to ``align_lookahead``) -> stop (dist <= stop_tolerance, or the stop point passed: command zero,
-latched until the next episode). Without an estimate for longer than ``estimate_timeout`` the
+latched until the next episode). With ``to_pin`` (the paper's "odometry mode", for
+``TaskSpec(dock_to_pin=True)``), after ``pin_settle`` s at rest the robot ignores the localizer,
+carries its belief by odometry alone and drives on to the pin (frame C, the same law with the
+target offset 0), phase "odometry" -> "done". Without an estimate for longer than ``estimate_timeout`` the
 robot stops safely (phase "lost").
 
 Commands are normalised to the env's action space [-1, 1]^2 by the robot's limits.
@@ -51,6 +54,8 @@ class PIDParams:
     integral_limit: float = 0.2  # m s
     estimate_timeout: float = 1.0  # s without any estimate -> stop
     dt: float = 0.1  # s between calls (the env's control_dt)
+    to_pin: bool = False  # after the stop point, drive on to the pin on odometry alone (TaskSpec.dock_to_pin)
+    pin_settle: float = 0.3  # s at rest at the stop point before the odometry phase
     stop_distance: float = TaskSpec().stop_distance
     robot_v_max: float = RobotSpec().v_max  # action scaling
     robot_omega_max: float = RobotSpec().omega_max
@@ -58,6 +63,10 @@ class PIDParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "to_pin":
+                if not isinstance(value, bool):
+                    raise ValueError(f"PIDParams.to_pin must be a bool, got {value!r}")
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise ValueError(f"PIDParams.{f.name} must be a finite number, got {value!r}")
             allowed_zero = f.name in ("ki", "kd", "kp", "stop_tolerance", "v_min")
@@ -93,7 +102,9 @@ def carry_forward(cart_in_robot: Pose2D, v: float, omega: float, dt: float) -> P
 class _Episode:
     """Per-environment controller state."""
 
-    def __init__(self, pose_filter) -> None:
+    def __init__(self, pose_filter, dt: float) -> None:
+        self.dt = dt
+        self.settled = 0.0  # s spent in the stop phase (pin mode waits pin_settle before moving on)
         self.belief: Pose2D | None = None
         self.since_estimate = 0.0
         self.integral = 0.0
@@ -124,10 +135,10 @@ class PIDDockingController:
 
     def _new_episode(self) -> _Episode:
         if self.filter_name is None:
-            return _Episode(None)
+            return _Episode(None, self.params.dt)
         from controllers.filters import make_filter
 
-        return _Episode(make_filter(self.filter_name, **self._filter_params))
+        return _Episode(make_filter(self.filter_name, **self._filter_params), self.params.dt)
 
     def reset(self) -> None:
         self._episodes = []
@@ -163,26 +174,25 @@ class PIDDockingController:
         measurement = _measurement(obs)
         v_odom, w_odom = (obs[5], obs[6]) if np.all(np.isfinite(obs[5:7])) else (0.0, 0.0)
         ep.since_estimate = 0.0 if measurement is not None else ep.since_estimate + p.dt
-        if ep.filter is not None:
-            ep.filter.predict(v_odom, w_odom, p.dt)
-            ep.filter.update(measurement)
-            ep.belief = ep.filter.pose
-        elif measurement is not None:
-            ep.belief = measurement
-        elif ep.belief is not None:
-            ep.belief = carry_forward(ep.belief, v_odom, w_odom, p.dt)
-        if ep.phase == "stop" or ep.belief is None:
+        odometry_mode = ep.phase in ("odometry", "done")
+        self._update_belief(ep, None if odometry_mode else measurement, v_odom, w_odom)
+        if ep.phase == "stop" and p.to_pin:
+            ep.settled += p.dt
+            if ep.settled >= p.pin_settle - 1e-9:
+                ep.phase = odometry_mode = "odometry"
+        if ep.phase in ("stop", "done") or ep.belief is None:
             return np.zeros(2)
-        if ep.since_estimate > p.estimate_timeout:
+        if not odometry_mode and ep.since_estimate > p.estimate_timeout:
             ep.phase = "lost"
             return np.zeros(2)
-        in_s = robot_in_stop(ep.belief, p.stop_distance)
+        in_s = robot_in_stop(ep.belief, 0.0 if odometry_mode else p.stop_distance)
         distance = -in_s.x
         if distance <= p.stop_tolerance:
-            ep.phase = "stop"
+            ep.phase = "done" if odometry_mode else "stop"
             return np.zeros(2)
-        ep.phase = "align" if distance <= p.align_distance else "approach"
-        lookahead = p.align_lookahead if ep.phase == "align" else p.lookahead
+        if not odometry_mode:
+            ep.phase = "align" if distance <= p.align_distance else "approach"
+        lookahead = p.align_lookahead if ep.phase in ("align", "odometry") else p.lookahead
         v = min(speed_profile(distance, in_s.yaw, p), distance / p.dt)
         error = in_s.y
         ep.integral = float(np.clip(ep.integral + error * p.dt, -p.integral_limit, p.integral_limit))
@@ -190,6 +200,19 @@ class PIDDockingController:
         ep.last_error = error
         omega = v * pursuit_curvature(in_s, lookahead) - (p.kp * error + p.ki * ep.integral + p.kd * derivative)
         return np.clip([v / p.robot_v_max, omega / p.robot_omega_max], -1.0, 1.0)
+
+
+    @staticmethod
+    def _update_belief(ep: _Episode, measurement: Pose2D | None, v_odom: float, w_odom: float) -> None:
+        dt = ep.dt
+        if ep.filter is not None:
+            ep.filter.predict(v_odom, w_odom, dt)
+            ep.filter.update(measurement)
+            ep.belief = ep.filter.pose
+        elif measurement is not None:
+            ep.belief = measurement
+        elif ep.belief is not None:
+            ep.belief = carry_forward(ep.belief, v_odom, w_odom, dt)
 
 
 def _measurement(obs: np.ndarray) -> Pose2D | None:

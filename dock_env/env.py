@@ -49,10 +49,16 @@ controller may wait for its first estimate). Terminated on: success (stopped wit
 within tolerance); a collision with any solid; a stop outside tolerance (the paper's
 "misrecognition" failure); leaving ``area_radius`` around S. Truncated after ``max_steps``.
 
+With ``TaskSpec(dock_to_pin=True)`` (the paper's "odometry mode"), a successful stop at S does not
+end the episode: the robot must then drive on and stop at the pin (frame C) within the same
+tolerances; the dense reward then measures d toward C, and success needs both stops.
+
 ## Info
 ``truth`` (Pose2D of R in S), ``truth_cart`` (true Pose2D of C in R), ``estimate``
-(CartEstimate | None), ``errors`` (x, y, yaw in S, m and rad), ``phase`` ("approach" until the
-robot's front passes the mouth, then "entering", finally "docked" or "failed"), ``is_success``,
+(CartEstimate | None), ``errors`` (x, y, yaw in S, m and rad), ``pin_errors`` (Pose2D of R in C),
+``stop_errors`` (R in S at the stop point in pin mode, else None), ``phase`` ("approach" until the
+robot's front passes the mouth, then "entering", "to_pin" in pin mode, finally "docked" or
+"failed"), ``is_success``,
 ``collision``, ``reward_terms``, ``loc_ms`` (localizer wall time, ms).
 
 ## Arguments
@@ -196,11 +202,13 @@ class CartDockEnv(gym.Env):
         if self.localizer is not None and hasattr(self.localizer, "reset"):
             self.localizer.reset()
         self._steps = 0
+        self._target = self.stop_world
+        self._stop_errors: Pose2D | None = None
         self._travelled = 0.0
         self._odom = (0.0, 0.0)
         self._command = (0.0, 0.0)
         self._trail = [self.world.pose]
-        self._distance = self._distance_to_stop(self.world.pose)
+        self._distance = self._distance_to_target(self.world.pose)
         self._scan: LidarScan | None = None
         self._localize()
         info = self._info(self.world.pose, {}, False, "approach")
@@ -219,16 +227,24 @@ class CartDockEnv(gym.Env):
         self._odom = self._odometry.measure(before, pose, self.dt, self.np_random)
         self._scan = None
         self._localize()
-        in_stop = relative(self.stop_world, pose)
+        in_stop, in_target = relative(self.stop_world, pose), relative(self._target, pose)
         collision = self.world.contacts > 0
         stopped = self._is_stopped()
-        within = bool(self.task.within_tolerance(in_stop.x, in_stop.y, in_stop.yaw))
+        within = bool(self.task.within_tolerance(in_target.x, in_target.y, in_target.yaw))
         left_area = math.hypot(in_stop.x, in_stop.y) > self.task.area_radius
+        at_stop_point = self._target is self.stop_world
+        go_on_to_pin = stopped and within and not collision and at_stop_point and self.task.dock_to_pin
+        if go_on_to_pin:
+            self._stop_errors = in_stop
+            stopped = False
         success = stopped and within and not collision
         terminated = collision or stopped or left_area
         truncated = not terminated and self._steps >= self.task.max_steps
         terms = self._reward_terms(pose, success, collision, (stopped and not within) or left_area)
         reward = sum(terms.values())
+        if go_on_to_pin:
+            self._target, self._travelled = IDENTITY, 0.0
+            self._distance = self._distance_to_target(pose)
         phase = "docked" if success else "failed" if terminated else self._phase(pose)
         info = self._info(pose, terms, success, phase)
         if self.render_mode == "human":
@@ -256,6 +272,8 @@ class CartDockEnv(gym.Env):
         return max(abs(v_cmd), abs(v)) < task.stop_speed and max(abs(w_cmd), abs(w)) < task.stop_omega
 
     def _phase(self, pose: Pose2D) -> str:
+        if self._target is not self.stop_world:
+            return "to_pin"
         front = compose(pose, Pose2D(self.robot.length / 2, 0.0, 0.0))
         return "entering" if front.x >= self.cart.mouth_x else "approach"
 
@@ -305,9 +323,9 @@ class CartDockEnv(gym.Env):
                 "desired_goal": pose_goal(IDENTITY)}
 
     # ----------------------------------------------------------------- reward
-    def _distance_to_stop(self, pose: Pose2D) -> float:
-        in_stop = relative(self.stop_world, pose)
-        return math.hypot(in_stop.x, in_stop.y) + self.reward_spec.yaw_weight * abs(in_stop.yaw)
+    def _distance_to_target(self, pose: Pose2D) -> float:
+        in_target = relative(self._target, pose)
+        return math.hypot(in_target.x, in_target.y) + self.reward_spec.yaw_weight * abs(in_target.yaw)
 
     def _reward_terms(self, pose: Pose2D, success: bool, collision: bool, failure: bool) -> dict:
         spec = self.reward_spec
@@ -316,7 +334,7 @@ class CartDockEnv(gym.Env):
             reward = goal_reward(obs["achieved_goal"], obs["desired_goal"], {"collision": collision},
                                  self.task, spec, self.dt)
             return {"goal": float(reward)}
-        distance = self._distance_to_stop(pose)
+        distance = self._distance_to_target(pose)
         progress, self._distance = self._distance - distance, distance
         return {"progress": spec.progress_weight * progress, "time": -spec.time_penalty,
                 "success": spec.success_bonus * success, "collision": -spec.collision_penalty * collision,
@@ -326,7 +344,8 @@ class CartDockEnv(gym.Env):
     def _info(self, pose: Pose2D, terms: dict, success: bool, phase: str) -> dict:
         in_stop = relative(self.stop_world, pose)
         return {"truth": in_stop, "truth_cart": self._truth_cart, "estimate": self._estimate,
-                "errors": (in_stop.x, in_stop.y, in_stop.yaw), "phase": phase, "is_success": success,
+                "errors": (in_stop.x, in_stop.y, in_stop.yaw), "stop_errors": self._stop_errors,
+                "pin_errors": inverse(self._truth_cart), "phase": phase, "is_success": success,
                 "collision": self.world.contacts > 0, "reward_terms": terms, "loc_ms": self._loc_ms,
                 "odometry": self._odom}
 
@@ -391,5 +410,8 @@ def make_env(observation: str = "estimate", **kwargs) -> CartDockEnv:
     """The entry point of CartDock-v0: the goal-conditioned class for observation="goal"."""
     if observation not in OBSERVATION_MODES:
         raise ValueError(f"unknown observation {observation!r}; valid: {', '.join(OBSERVATION_MODES)}")
+    task = kwargs.get("task")
+    if observation == "goal" and task is not None and task.dock_to_pin:
+        raise ValueError("TaskSpec.dock_to_pin is not supported with observation='goal' (its goal is S)")
     cls = CartDockGoalEnv if observation == "goal" else CartDockEnv
     return cls(observation=observation, **kwargs)

@@ -164,6 +164,7 @@ class TaskSpec:
     stop_speed: float = 0.01  # m/s: below this (and stop_omega), commanded and measured: stopped
     stop_omega: float = 0.02  # rad/s
     min_travel: float = 0.02  # m: a stop counts only after the robot has moved this far
+    dock_to_pin: bool = False  # after stopping at S, go on to the pin by odometry (paper "odometry mode")
     area_radius: float = 3.0  # m from the stop point: leaving it ends the episode
 
     def __post_init__(self) -> None:

@@ -112,3 +112,24 @@ def test_bad_controller_arguments():
         controllers.make("pid", filter="particle")
     with pytest.raises(ValueError, match="shape"):
         controllers.make("pid").predict(np.zeros(5))
+
+
+@pytest.mark.parametrize("scenario", ["SC", "TW"])
+def test_odometry_mode_docks_at_the_pin_after_the_stop_point(scenario):
+    env = gym.make("CartDock-v0", scenario=scenario, localizer="oracle", task=dock_env.TaskSpec(dock_to_pin=True))
+    result = controllers.run_trial(env, controllers.make("pid", to_pin=True), seed=3,
+                                   start_offset=PAPER_START_OFFSETS[0])
+    assert result.success and result.final_phase == "docked"
+    # stopped once at S (0.70 m before the pin), then again at the pin, both within tolerance
+    stop_x = result.truth_in_stop[:, 0]
+    assert np.any(np.abs(stop_x) < 0.035) and abs(stop_x[-1] - 0.70) < 0.035
+    for errors in (result.stop_errors, result.pin_errors):
+        assert abs(errors[0]) <= 0.035 and abs(errors[1]) <= 0.035 and abs(errors[2]) <= math.radians(4)
+    # the last 0.7 m used odometry alone: in pin mode the estimates after the stop do not matter
+    assert np.allclose(np.array(result.pin_errors[:2]), result.truth_in_stop[-1, :2] - (0.70, 0.0), atol=1e-9)
+
+
+def test_pin_mode_without_the_odometry_phase_fails_at_the_stop_point():
+    env = gym.make("CartDock-v0", scenario="SC", localizer="oracle", task=dock_env.TaskSpec(dock_to_pin=True))
+    result = controllers.run_trial(env, controllers.make("pid"), seed=0, start_offset=(0.0, 0.0))
+    assert not result.success and not result.terminated  # parked at S until the time limit
