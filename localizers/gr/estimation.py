@@ -45,15 +45,14 @@ def kabsch_2d(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = Non
     return rigid_matrix(theta, t[0], t[1])
 
 
-def _two_point_hypotheses(src: np.ndarray, dst: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """(H, 3, 3) rigid transforms mapping src[i] -> dst[i] exactly and src[j] -> dst[j] in direction."""
+def _two_point_hypotheses(src: np.ndarray, dst: np.ndarray, i: np.ndarray, j: np.ndarray):
+    """(cos, sin, tx, ty) arrays of the rigid transforms taking the midpoint of src[i], src[j] to that of
+    dst[i], dst[j] and the direction src[i] -> src[j] to dst[i] -> dst[j]."""
     ds, dd = src[j] - src[i], dst[j] - dst[i]
     theta = np.arctan2(dd[:, 1], dd[:, 0]) - np.arctan2(ds[:, 1], ds[:, 0])
     c, s = np.cos(theta), np.sin(theta)
     mid_s, mid_d = (src[i] + src[j]) / 2, (dst[i] + dst[j]) / 2
-    tx = mid_d[:, 0] - (c * mid_s[:, 0] - s * mid_s[:, 1])
-    ty = mid_d[:, 1] - (s * mid_s[:, 0] + c * mid_s[:, 1])
-    return rigid_matrix(theta, tx, ty)
+    return c, s, mid_d[:, 0] - (c * mid_s[:, 0] - s * mid_s[:, 1]), mid_d[:, 1] - (s * mid_s[:, 0] + c * mid_s[:, 1])
 
 
 def ransac_rigid(src: np.ndarray, dst: np.ndarray, threshold: float, max_hypotheses: int,
@@ -66,12 +65,14 @@ def ransac_rigid(src: np.ndarray, dst: np.ndarray, threshold: float, max_hypothe
     if len(i) > max_hypotheses:
         pick = rng.choice(len(i), size=max_hypotheses, replace=False)
         i, j = i[pick], j[pick]
-    keep = np.linalg.norm(src[j] - src[i], axis=1) > 1e-9
+    d = src[j] - src[i]
+    keep = d[:, 0] ** 2 + d[:, 1] ** 2 > 1e-18
     if not keep.any():
         return None
-    hyps = _two_point_hypotheses(src, dst, i[keep], j[keep])
-    mapped = np.einsum("hab,nb->hna", hyps[:, :2, :2], src) + hyps[:, None, :2, 2]
-    sq = np.sum((mapped - dst) ** 2, axis=2)
+    c, s, tx, ty = (h[:, None] for h in _two_point_hypotheses(src, dst, i[keep], j[keep]))
+    ex = c * src[:, 0] - s * src[:, 1] + tx - dst[:, 0]
+    ey = s * src[:, 0] + c * src[:, 1] + ty - dst[:, 1]
+    sq = ex * ex + ey * ey  # (hypotheses, points)
     inliers = sq <= threshold * threshold
     score = inliers.sum(axis=1) - np.where(inliers, sq, 0.0).sum(axis=1) / (threshold * threshold * n + 1.0)
     best = inliers[int(np.argmax(score))]

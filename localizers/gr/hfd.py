@@ -70,21 +70,25 @@ def detect_lines(image: np.ndarray, cfg: HFDConfig) -> np.ndarray:
     if found is None:
         return np.zeros((0, 2, 2))
     lines = found.reshape(-1, 2, 2).astype(float)
-    lengths = np.linalg.norm(lines[:, 1] - lines[:, 0], axis=1)
+    lengths = _length(lines[:, 1] - lines[:, 0])
     return lines[np.argsort(-lengths, kind="stable")[: cfg.max_lines]]
 
 
 def orient_lines(lines: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
     """Swap endpoints so that each line starts at the endpoint nearer ``viewpoint``."""
-    near = np.linalg.norm(lines - viewpoint, axis=2)
+    near = _length(lines - viewpoint)
     swap = near[:, 1] < near[:, 0]
     out = lines.copy()
     out[swap] = lines[swap, ::-1]
     return out
 
 
+def _length(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(v[..., 0] ** 2 + v[..., 1] ** 2)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / _length(v)[..., None]
 
 
 def _left_normal(a: np.ndarray) -> np.ndarray:
@@ -95,7 +99,7 @@ def pair_descriptors(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All pairs (longer, shorter) of (K, 2, 2) lines and their (P, 3) descriptors
     (d_start, d_end, theta_diff)."""
     i, j = np.triu_indices(len(lines), k=1)
-    lengths = np.linalg.norm(lines[:, 1] - lines[:, 0], axis=1)
+    lengths = _length(lines[:, 1] - lines[:, 0])
     swap = lengths[j] > lengths[i]
     i, j = np.where(swap, j, i), np.where(swap, i, j)
     a = _unit(lines[i, 1] - lines[i, 0])
@@ -109,7 +113,7 @@ def pair_descriptors(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def geometric_filter(lines: np.ndarray, pairs: np.ndarray, descriptors: np.ndarray, cfg: HFDConfig) -> np.ndarray:
     """Mask of the pairs whose descriptors and detected lengths fit a cart's rails."""
-    lengths = np.linalg.norm(lines[:, 1] - lines[:, 0], axis=1)[pairs]
+    lengths = _length(lines[:, 1] - lines[:, 0])[pairs]
     d = descriptors[:, :2]
     return (np.all((d >= cfg.w_min) & (d <= cfg.w_max), axis=1) & (descriptors[:, 2] <= cfg.theta_max)
             & np.all((lengths >= cfg.h_min) & (lengths <= cfg.h_max), axis=1))

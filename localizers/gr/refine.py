@@ -90,22 +90,29 @@ def rail_masks(q: np.ndarray, cart: CartSpec, band: float, u_min: float, u_max: 
 
 
 def fit_rails(q: np.ndarray, masks: dict[int, np.ndarray], cart: CartSpec) -> RailFit | None:
-    """Parallel total-least-squares fit of the inner faces (step 2), or None with under 3 points."""
-    if sum(int(m.sum()) for m in masks.values()) < 3:
+    """Parallel total-least-squares fit of the inner faces (step 2), or None with under 3 points.
+
+    The principal direction of the 2x2 scatter [[Sxx, Sxy], [Sxy, Syy]] is at angle
+    alpha = atan2(2 Sxy, Sxx - Syy) / 2.
+    """
+    sides = [(s, q[m]) for s, m in masks.items()]
+    n_total = sum(len(p) for _, p in sides)
+    if n_total < 3:
         return None
-    centred = np.concatenate([q[m] - q[m].mean(axis=0) for m in masks.values()])
-    _, vectors = np.linalg.eigh(centred.T @ centred)
-    a = vectors[:, 1] * (1.0 if vectors[0, 1] >= 0 else -1.0)
+    means = [p.mean(axis=0) for _, p in sides]
+    centred = np.concatenate([p - mu for (_, p), mu in zip(sides, means, strict=True)])
+    sxx, syy, sxy = centred[:, 0] @ centred[:, 0], centred[:, 1] @ centred[:, 1], centred[:, 0] @ centred[:, 1]
+    alpha = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    a = np.array([math.cos(alpha), math.sin(alpha)])
     n = np.array([-a[1], a[0]])
     residuals = centred @ n
-    dof = max(len(residuals) - 2 - len(masks), 1)
-    sigma2 = max(float(residuals @ residuals) / dof, _SIGMA_FLOOR**2)
+    sigma2 = max(float(residuals @ residuals) / max(n_total - 2 - len(sides), 1), _SIGMA_FLOOR**2)
     half = cart.rail_gap / 2
-    v_mid = np.mean([float(np.mean(q[m] @ n)) - s * half for s, m in masks.items()])
-    var_v = sum(sigma2 / m.sum() for m in masks.values()) / len(masks) ** 2
-    u_bar = float(np.mean(np.concatenate([q[m] for m in masks.values()]) @ a))
+    v_mid = sum(float(mu @ n) - s * half for (s, _), mu in zip(sides, means, strict=True)) / len(sides)
+    var_v = sum(sigma2 / len(p) for _, p in sides) / len(sides) ** 2
+    u_bar = sum(float(mu @ a) * len(p) for (_, p), mu in zip(sides, means, strict=True)) / n_total
     spread = max(float(np.sum((centred @ a) ** 2)), _SIGMA_FLOOR**2)
-    return RailFit(math.atan2(a[1], a[0]), float(v_mid), u_bar, float(var_v), sigma2 / spread, tuple(masks))
+    return RailFit(alpha, v_mid, u_bar, var_v, sigma2 / spread, tuple(s for s, _ in sides))
 
 
 def mouth_position(q: np.ndarray, cart: CartSpec, cfg: RefineConfig) -> tuple[float, float, tuple[int, ...]] | None:
