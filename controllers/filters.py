@@ -77,6 +77,7 @@ from scipy.stats import chi2
 
 from dock_env.geometry import Pose2D
 from dock_env.localization import CartEstimate
+from dock_env.robot import odometry_displacement
 
 FILTERS = ("ekf", "ukf")
 _EIG_FLOOR = 1e-12  # m^2 / rad^2: the smallest variance P may hold (1 micrometre, 1 microradian)
@@ -86,9 +87,8 @@ _EIG_FLOOR = 1e-12  # m^2 / rad^2: the smallest variance P may hold (1 micrometr
 
 
 def displacement(v: float, omega: float, dt: float) -> np.ndarray:
-    """(dx, dy, theta) of the robot over dt: the arc with forward component v dt and yaw change omega dt."""
-    theta = omega * dt
-    return np.array([v * dt, v * dt * math.tan(0.5 * theta), theta])
+    """(dx, dy, theta) of the robot over dt, as an array (`dock_env.robot.odometry_displacement`)."""
+    return odometry_displacement(v, omega, dt).as_array()
 
 
 def motion_model(x: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:

@@ -3,7 +3,7 @@
 Every step the controller holds a belief of frame C in frame R: the latest estimate, or, when
 the localizer returns nothing, the previous belief carried forward by odometry,
 
-    T_R'C = inverse(Delta) * T_RC,   Delta = unicycle displacement of (v_odom, omega_odom) over dt,
+    T_R'C = inverse(Delta) * T_RC,   Delta = `odometry_displacement` of (v_odom, omega_odom) over dt,
 
 or, with ``filter="ekf"|"ukf"``, a Kalman filter's estimate (controllers.filters). From the
 belief it computes the robot's pose in the stop frame S, (x_s, y_s, yaw_s) with x_s < 0 before
@@ -35,7 +35,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from dock_env.geometry import Pose2D, compose, inverse
-from dock_env.robot import unicycle_displacement
+from dock_env.robot import odometry_displacement
 from dock_env.specs import RobotSpec, TaskSpec
 
 
@@ -96,7 +96,7 @@ def speed_profile(distance: float, yaw_error: float, params: PIDParams) -> float
 
 def carry_forward(cart_in_robot: Pose2D, v: float, omega: float, dt: float) -> Pose2D:
     """The cart in the robot's new frame after an odometry step: inverse(Delta) * T_R_C."""
-    return compose(inverse(unicycle_displacement(v, omega, dt)), cart_in_robot)
+    return compose(inverse(odometry_displacement(v, omega, dt)), cart_in_robot)
 
 
 class _Episode:

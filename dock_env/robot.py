@@ -7,11 +7,12 @@ first-order motor lag with time constant tau, and rate-limited by the accelerati
 
 (the same for omega with alpha_max). With tau = 0 the lag is a pass-through.
 
-Unicycle motion over dt at constant (v, omega) moves the robot along an arc by
+Odometry reports, for a step of dt, v = dx / dt (the forward component of the displacement,
+in the robot frame at the step's start) and omega = dyaw / dt. Over one step the robot moves on
+an arc (constant body velocity); an arc with forward component dx and heading change
+theta has the lateral component dx tan(theta / 2), so the reported (v, omega) give back
 
-    (dx, dy, dyaw) = (v sin(omega dt) / omega, v (1 - cos(omega dt)) / omega, omega dt)
-
-in its starting frame, and (v dt, 0, 0) as omega -> 0.
+    (dx, dy, dyaw) = (v dt, v dt tan(omega dt / 2), omega dt)         (`odometry_displacement`).
 
 Odometry: the true displacement over a step, expressed in the robot frame at the step's start,
 (dx, dyaw), gives v = dx / dt and omega = dyaw / dt; the measurement multiplies them by a
@@ -45,12 +46,10 @@ def drive_response(robot: RobotSpec, velocity: tuple[float, float], command: tup
     return v + dv, omega + dw
 
 
-def unicycle_displacement(v: float, omega: float, dt: float) -> Pose2D:
-    """The robot's pose after ``dt`` of constant (v, omega), in its pose at the start."""
+def odometry_displacement(v: float, omega: float, dt: float) -> Pose2D:
+    """The robot's pose after a step, in its pose at the step's start, from odometry's (v, omega)."""
     turn = omega * dt
-    if abs(turn) < 1e-9:
-        return Pose2D(v * dt, 0.0, turn)
-    return Pose2D(v * math.sin(turn) / omega, v * (1.0 - math.cos(turn)) / omega, turn)
+    return Pose2D(v * dt, v * dt * math.tan(0.5 * turn), turn)
 
 
 class Odometry:

@@ -10,7 +10,7 @@ import controllers
 import dock_env
 from controllers.pid import carry_forward, pursuit_curvature, robot_in_stop
 from dock_env import PAPER_START_OFFSETS, Pose2D, compose, inverse
-from dock_env.robot import unicycle_displacement
+from dock_env.robot import Odometry, odometry_displacement
 
 # nine start poses: the paper's three offsets at its start distance (1.36 m) and at two closer points
 NINE_STARTS = [(offset, distance) for offset in PAPER_START_OFFSETS for distance in (1.36, 1.2, 1.0)]
@@ -54,9 +54,26 @@ def test_carry_forward_keeps_the_cart_fixed_in_the_world(v, omega):
     robot_world = Pose2D(-1.5, 0.1, 0.2)
     cart_world = Pose2D(0.0, 0.0, 0.0)
     cart_in_robot = compose(inverse(robot_world), cart_world)
-    moved = compose(robot_world, unicycle_displacement(v, omega, 0.1))
+    moved = compose(robot_world, odometry_displacement(v, omega, 0.1))
     carried = carry_forward(cart_in_robot, v, omega, 0.1)
     np.testing.assert_allclose(compose(moved, carried).matrix, cart_world.matrix, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.01, 0.4), st.floats(-1, 1), st.floats(-0.5, 0.5))
+def test_odometry_displacement_inverts_noise_free_odometry_on_an_arc(v, omega, heading):
+    """A robot on an arc of speed v and rate omega (closed-form circle), measured by Odometry
+    without noise, is recovered exactly by odometry_displacement."""
+    dt = 0.1
+    start = Pose2D(0.3, -0.2, heading)
+    turn = omega * dt
+    chord = (v * dt if abs(turn) < 1e-12 else 2 * v / omega * math.sin(turn / 2))
+    end = compose(start, Pose2D(chord * math.cos(turn / 2), chord * math.sin(turn / 2), turn))
+    odometry = Odometry(dock_env.RobotSpec(odom_scale_sigma=0, odom_v_sigma=0, odom_omega_sigma=0),
+                        np.random.default_rng(0))
+    v_meas, omega_meas = odometry.measure(start, end, dt, np.random.default_rng(1))
+    recovered = compose(start, odometry_displacement(v_meas, omega_meas, dt))
+    np.testing.assert_allclose(recovered.matrix, end.matrix, atol=1e-12)
 
 
 def test_dropouts_are_carried_by_odometry_and_time_out_to_a_stop():
