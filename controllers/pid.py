@@ -45,10 +45,10 @@ class PIDParams:
     v_min: float = 0.02  # m/s floor of the speed profile before the stop
     slow_distance: float = 0.40  # m: full speed beyond this distance from the stop point
     lookahead: float = 0.45  # m
-    align_lookahead: float = 0.30  # m, once within align_distance
+    align_lookahead: float = 0.20  # m, once within align_distance
     align_distance: float = 0.50  # m
     stop_tolerance: float = 0.002  # m
-    kp: float = 0.8  # rad/s per m of lateral error
+    kp: float = 1.5  # rad/s per m of lateral error
     ki: float = 0.05
     kd: float = 0.0
     integral_limit: float = 0.2  # m s
