@@ -46,7 +46,7 @@ class CLParams:
     """CL settings; gap_max is the paper's, the others are assumed."""
 
     gap_max: float = 0.30  # m, DBSCAN eps (paper: 30 cm)
-    cell: float = 0.02  # m, grid cell DBSCAN runs on; 0 = on the points themselves (assumed)
+    cell: float = 0.03  # m (eps / 10), grid cell DBSCAN runs on; 0 = on the points themselves (assumed)
     min_samples: int = 3  # DBSCAN core-point neighbourhood size (assumed)
     min_cluster_size: int = 5  # smaller clusters are never rails (assumed)
     max_range: float = 6.0  # m, points farther from the robot are ignored (assumed)

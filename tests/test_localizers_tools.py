@@ -11,7 +11,7 @@ from sklearn.metrics import adjusted_rand_score
 import localizers
 from dock_env.scenarios import PAPER_START_OFFSETS
 from localizers.bench import bench_localizers, bench_scans, format_table
-from localizers.cl import cluster_points
+from localizers.cl import CLParams, cluster_points
 from localizers.plot import plot_estimate
 from localizers.scans import ScanSimulator, resample
 
@@ -48,7 +48,7 @@ def test_grid_cell_dbscan_partitions_like_point_dbscan():
         for d in (1.36, 0.45):
             pts = sim.scan(sim.pose_before_mouth(d, PAPER_START_OFFSETS[1]), np.random.default_rng(1)).points
             exact = DBSCAN(eps=0.3, min_samples=3).fit_predict(pts)
-            assert adjusted_rand_score(exact, cluster_points(pts, 0.3, 3, 0.02)) > 0.99
+            assert adjusted_rand_score(exact, cluster_points(pts, 0.3, 3, CLParams().cell)) > 0.99
             np.testing.assert_array_equal(cluster_points(pts, 0.3, 3, 0.0), exact)
 
 
