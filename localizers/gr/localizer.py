@@ -45,7 +45,7 @@ class GRParams:
     max_range: float = 6.0  # m, points farther from the robot are ignored (assumed)
     max_points: int = 5000  # larger scans are thinned by a regular stride
     refine: bool = True  # run the refinement stage (beyond the paper)
-    band: float = 0.02  # refinement: m, a rail point lies this close to its matched line
+    band: float = 0.02  # refinement: m, a rail point lies this close to its inner-face line
     mouth_window: float = 0.03  # refinement: m, half-width of the window holding the legs' front faces
     mouth_search: float = 0.3  # refinement: m, how far past the faithful rail ends to look for rails and legs
     min_leg_points: int = 3  # refinement: leg front-face points needed to use a leg

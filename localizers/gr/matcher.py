@@ -23,5 +23,5 @@ def match_descriptors(des_act: np.ndarray, des_ref: np.ndarray) -> tuple[np.ndar
 
 
 def matched_keypoints(keys_act: np.ndarray, keys_ref: np.ndarray, best: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Corresponding (M, 2) actual and reference key points of the matched pairs."""
-    return keys_act[best].reshape(-1, 2), keys_ref[: len(best)].reshape(-1, 2)
+    """Corresponding (M, 2) actual and reference key points: reference pair r with actual pair best[r]."""
+    return keys_act[best].reshape(-1, 2), keys_ref.reshape(-1, 2)
