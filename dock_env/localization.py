@@ -82,7 +82,7 @@ class OracleLocalizer:
         """The oracle keeps no state."""
 
 
-LOCALIZER_NAMES = ("gr", "cl", "oracle")
+LOCALIZER_NAMES = ("gr", "gr_faithful", "cl", "oracle")  # the scan-based ones live in `localizers`
 
 
 def resolve_localizer(localizer, cart: CartSpec):

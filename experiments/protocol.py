@@ -40,7 +40,7 @@ CONTROLLER_SPECS = {
     "ppo": {"name": "ppo"},
     "sac": {"name": "sac"},
 }
-LOCALIZERS = ("gr", "cl", "oracle")
+LOCALIZERS = ("gr", "gr_faithful", "cl", "oracle")
 CONDITIONS = ("paper", "hard")
 # The harder set: noisier, lossier lidars and starts up to +-100 mm / +-20 deg.
 HARD_LIDAR: dict = {"range_sigma": 0.005, "range_sigma_per_m": 0.005, "dropout": 0.10}

@@ -1,4 +1,7 @@
-"""Name -> localizer registry: ``make("gr" | "cl", cart=CartSpec(), **params)``.
+"""Name -> localizer registry: ``make("gr" | "gr_faithful" | "cl", cart=CartSpec(), **params)``.
+
+"gr_faithful" is GR exactly as the paper describes it (``refine=False``); "gr" adds the
+refinement stage.
 
 Keyword parameters are the fields of the localizer's parameter dataclass (`GRParams`,
 `CLParams`); an unknown name or keyword, or an invalid value, raises ValueError naming it.
@@ -11,7 +14,9 @@ from localizers.cl import CLLocalizer, CLParams
 from localizers.common import build_params
 from localizers.gr import GRLocalizer, GRParams
 
-REGISTRY = {"gr": (GRLocalizer, GRParams), "cl": (CLLocalizer, CLParams)}
+# name -> (class, parameter dataclass, defaults that differ from the dataclass's)
+REGISTRY = {"gr": (GRLocalizer, GRParams, {}), "gr_faithful": (GRLocalizer, GRParams, {"refine": False}),
+            "cl": (CLLocalizer, CLParams, {})}
 NAMES = tuple(REGISTRY)
 
 
@@ -21,5 +26,5 @@ def make(name: str, cart: CartSpec | None = None, **params):
         raise ValueError(f"unknown localizer {name!r}; valid names: {', '.join(NAMES)}")
     if cart is not None and not isinstance(cart, CartSpec):
         raise ValueError(f"cart must be a CartSpec, got {type(cart).__name__}")
-    cls, params_cls = REGISTRY[name]
-    return cls(cart, build_params(params_cls, name, params))
+    cls, params_cls, defaults = REGISTRY[name]
+    return cls(cart, build_params(params_cls, name, {**defaults, **params}))

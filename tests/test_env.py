@@ -116,7 +116,7 @@ def test_out_of_range_actions_act_as_clipped():
 def test_unknown_names_list_valid_choices():
     with pytest.raises(ValueError, match="SC, SW, DC, TW, random"):
         gym.make("CartDock-v0", scenario="XX")
-    with pytest.raises(ValueError, match="gr, cl, oracle"):
+    with pytest.raises(ValueError, match="gr, gr_faithful, cl, oracle"):
         gym.make("CartDock-v0", localizer="icp")
     with pytest.raises(ValueError, match="estimate, scan, goal"):
         gym.make("CartDock-v0", observation="image")

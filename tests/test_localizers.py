@@ -26,7 +26,7 @@ def synthetic_cart(cart: CartSpec, pose: Pose2D, spacing: float = 0.02, legs=(Tr
 
 # ------------------------------------------------------------------ API
 def test_make_lists_valid_names_and_names_bad_fields():
-    with pytest.raises(ValueError, match="gr, cl"):
+    with pytest.raises(ValueError, match="gr, gr_faithful, cl"):
         localizers.make("icp")
     with pytest.raises(ValueError, match="resolution"):
         localizers.make("gr", resolution=-1.0)
