@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml constraints.txt
 setup: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/cartdock demo --out results/demo
+	$(BIN)/cartdock paper --out $(OUT)
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -18,6 +18,7 @@ from dock_env import PAPER_SCENARIOS, CartSpec, LidarSpec, RobotSpec, TaskSpec
 from experiments import figures, report, stats
 from experiments.io import manifest, write_json
 from experiments.protocol import HARD_LIDAR, HARD_OFFSET_LIMITS, TrialSpec, build_trials, run_trials
+from experiments.snapshots import plot_recognition
 
 
 def _unique(names: Sequence[str]) -> list[str]:
@@ -64,8 +65,11 @@ def run_paper(out: str | Path, reps: int = 3, jobs: int = 1, localizers: Sequenc
     specs = paper_trials(reps, localizers, controllers, base_seed, quick)
     config = {"reps": reps, "base_seed": base_seed, "quick": quick, "cart": asdict(CartSpec()),
               "robot": asdict(RobotSpec()), "lidar": asdict(LidarSpec()), "task": asdict(TaskSpec())}
-    return run_study(specs, out, jobs, name="paper", method="gr", baseline="cl", config=config,
-                     progress=progress)["paper"]
+    summary = run_study(specs, out, jobs, name="paper", method="gr", baseline="cl", config=config,
+                        progress=progress)["paper"]
+    plot_recognition(Path(out) / "figures" / "recognition.png", seed=base_seed)
+    report.write_report(out)
+    return summary
 
 
 def filters_trials(reps: int = 3, base_seed: int = 0, quick: bool = False) -> list[TrialSpec]:
