@@ -46,15 +46,13 @@ def _paper(args: argparse.Namespace) -> int:
 
 
 def _filters(args: argparse.Namespace) -> int:
-    from experiments import stats
+    from experiments.filter_study import format_filter_table
     from experiments.paper import run_filters
 
-    summaries = run_filters(args.out, reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick,
-                            progress=not args.no_progress)
-    for condition, summary in summaries.items():
-        print(f"== {condition} ==")
-        print(stats.format_comparison(summary))
-    print(f"wrote {args.out}/trials.csv, summary*.json, figures*/, report.html")
+    table = run_filters(args.out, reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick,
+                        progress=not args.no_progress)
+    print(format_filter_table(table))
+    print(f"wrote {args.out}/filters.csv, trials.csv, summary*.json, figures*/, report.html")
     return 0
 
 

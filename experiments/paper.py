@@ -16,7 +16,8 @@ import pandas as pd
 
 from dock_env import PAPER_SCENARIOS, CartSpec, LidarSpec, RobotSpec, TaskSpec
 from experiments import figures, report, stats
-from experiments.io import manifest, write_json
+from experiments.filter_study import filter_table, plot_filter_study
+from experiments.io import manifest, write_atomic, write_json
 from experiments.protocol import HARD_LIDAR, HARD_OFFSET_LIMITS, TrialSpec, build_trials, run_trials
 from experiments.snapshots import plot_recognition
 
@@ -72,19 +73,30 @@ def run_paper(out: str | Path, reps: int = 3, jobs: int = 1, localizers: Sequenc
     return summary
 
 
+FILTER_LOCALIZERS = ("gr", "gr_faithful", "cl")
+
+
 def filters_trials(reps: int = 3, base_seed: int = 0, quick: bool = False) -> list[TrialSpec]:
-    """Raw vs EKF vs UKF with GR (and CL) on the paper protocol and on the harder set."""
+    """Raw vs EKF vs UKF with GR, the paper's GR and CL, on the paper protocol and on the harder set."""
     ctrls = ["pid", "pid+ekf", "pid+ukf"]
-    paper = build_trials(localizers=["gr", "cl"], controllers_=ctrls, reps=2 if quick else reps,
+    paper = build_trials(localizers=FILTER_LOCALIZERS, controllers_=ctrls, reps=2 if quick else reps,
                          base_seed=base_seed, starts=1 if quick else None)
-    hard = build_trials(localizers=["gr", "cl"], controllers_=ctrls, scenarios=(*PAPER_SCENARIOS, "random"),
+    hard = build_trials(localizers=FILTER_LOCALIZERS, controllers_=ctrls, scenarios=(*PAPER_SCENARIOS, "random"),
                         reps=1 if quick else reps, base_seed=base_seed, condition="hard", starts=1 if quick else 3)
     return paper + hard
 
 
 def run_filters(out: str | Path, reps: int = 3, jobs: int = 1, base_seed: int = 0, quick: bool = False,
-                progress: bool = True) -> dict:
+                progress: bool = True) -> pd.DataFrame:
+    """The filter study; writes filters.csv and figures/filters.png beside the usual files and
+    returns the table of `experiments.filter_study`."""
+    out = Path(out)
     config = {"reps": reps, "base_seed": base_seed, "quick": quick, "hard_lidar": HARD_LIDAR,
               "hard_offset_limits": HARD_OFFSET_LIMITS}
-    return run_study(filters_trials(reps, base_seed, quick), out, jobs, name="filters", method="gr/pid+ekf",
-                     baseline="gr", config=config, progress=progress)
+    run_study(filters_trials(reps, base_seed, quick), out, jobs, name="filters", method="gr/pid+ekf",
+              baseline="gr", config=config, progress=progress)
+    table = filter_table(pd.read_csv(out / "trials.csv"))
+    write_atomic(out / "filters.csv", table.to_csv(index=False, float_format="%.6g"))
+    plot_filter_study(table, out / "figures" / "filters.png")
+    report.write_report(out)
+    return table
