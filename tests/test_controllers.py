@@ -150,3 +150,15 @@ def test_pin_mode_without_the_odometry_phase_fails_at_the_stop_point():
     env = gym.make("CartDock-v0", scenario="SC", localizer="oracle", task=dock_env.TaskSpec(dock_to_pin=True))
     result = controllers.run_trial(env, controllers.make("pid"), seed=0, start_offset=(0.0, 0.0))
     assert not result.success and not result.terminated  # parked at S until the time limit
+
+
+def test_gr_pid_docks_in_every_trial_of_the_paper_protocol(tmp_path):
+    """Paper V-A with GR: 4 scenarios x 3 start poses x 3 repetitions, all within +-35 mm / +-4 deg."""
+    from experiments.protocol import build_trials, run_trials
+
+    trials = run_trials(build_trials(localizers=["gr"]), tmp_path, jobs=2, progress=False)
+    assert len(trials) == 36
+    failed = trials[~trials["success"]]
+    assert failed.empty, failed[["trial_id", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg"]]
+    assert (trials[["x_err_mm", "y_err_mm"]].abs() <= 35).all().all()
+    assert (trials["yaw_err_deg"].abs() <= 4).all()
