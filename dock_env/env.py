@@ -198,7 +198,9 @@ class CartDockEnv(gym.Env):
         self.world = DockWorld(self.scene, self.robot, self.dt / self.task.physics_substeps)
         self._starts, self._ends = outline_segments(self.scene.solids)
         self._odometry = Odometry(self.robot, self.np_random)
-        self._lidar_key = int(self.np_random.integers(2**63))
+        self._lidar_bits = np.random.PCG64(int(self.np_random.integers(2**63)))
+        self._lidar_rng = np.random.Generator(self._lidar_bits)
+        self._lidar_start = self._lidar_bits.state
         if self.localizer is not None and hasattr(self.localizer, "reset"):
             self.localizer.reset()
         self._steps = 0
@@ -280,11 +282,12 @@ class CartDockEnv(gym.Env):
     # ------------------------------------------------------------- perception
     @property
     def scan(self) -> LidarScan:
-        """This step's lidar scan; noise is seeded per (episode, step), so reading it is free of
-        side effects on the rest of the simulation."""
+        """This step's lidar scan. Its noise comes from the episode's lidar stream advanced to
+        2^32 draws per step, so reading it (or not) has no effect on the rest of the simulation."""
         if self._scan is None:
-            rng = np.random.Generator(np.random.PCG64([self._lidar_key, self._steps]))
-            self._scan = self.lidar.scan(self.world.pose, self._starts, self._ends, rng)
+            self._lidar_bits.state = self._lidar_start
+            self._lidar_bits.advance(self._steps << 32)
+            self._scan = self.lidar.scan(self.world.pose, self._starts, self._ends, self._lidar_rng)
         return self._scan
 
     def _localize(self) -> None:

@@ -8,7 +8,7 @@ The hit o + t d = p + u e solves, with cross(a, b) = a_x b_y - a_y b_x,
     u_ij   = cross(p_j - o_i, d_i) / den_ij      (position on the segment, 0 <= u <= 1)
 
 `cast_rays` evaluates every (ray, segment) pair with a few BLAS products; it serves arbitrary
-rays (the body's self-occlusion mask is computed once with it). Scans use `cast_fan`, which
+rays (the body's self-occlusion mask is computed once with it). Scans use `cast_fans`, which
 exploits that a unit's beams are evenly spaced: a segment that faces the unit subtends less than
 pi, so the beams that can meet it are one contiguous index range [k0, k1] found in closed form
 from its endpoints' bearings. Only those (beam, segment) pairs are tested, a few per beam
@@ -60,48 +60,53 @@ def cast_rays(origins: np.ndarray, directions: np.ndarray, starts: np.ndarray,
     return ranges, np.where(np.isfinite(ranges), index, -1)
 
 
-def cast_fan(origin: np.ndarray, yaw0: float, n_beams: int, starts: np.ndarray,
-             ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """First hits of the ``n_beams`` beams at bearings yaw0 + k 2 pi / n_beams from ``origin``.
+def cast_fans(origins: np.ndarray, yaws: np.ndarray, directions: np.ndarray, starts: np.ndarray,
+              ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First hits of U fans of n evenly spaced beams: beam k of unit j leaves origins[j] along
+    directions[j n + k], at bearing yaws[j] + k 2 pi / n.
 
     ``starts``/``ends``: counter-clockwise outline edges (M, 2). The outward normal of edge
-    e = q - p is (e_y, -e_x), so it faces the origin when cross(e, o - p) < 0. With bearings
-    a_p, a_q of its endpoints relative to yaw0, it spans the counter-clockwise arc from
-    a_start (the endpoint with cross(p - o, q - o) > 0 first) over width (a_end - a_start) mod 2 pi;
-    beams k0 = floor(a_start / step) .. floor((a_start + width) / step) + 1 are tested (one spare
-    on each side against rounding; the exact u-test decides). Returns (ranges, segment index) as
-    `cast_rays` does.
+    e = q - p is (e_y, -e_x), so it faces origin o when cross(e, o - p) < 0; every facing
+    (unit, edge) pair is handled at once. With bearings a_p, a_q of the edge's endpoints relative
+    to the unit's yaw, it spans the counter-clockwise arc from a_start (the endpoint with
+    cross(p - o, q - o) > 0 first) over width (a_end - a_start) mod 2 pi; beams
+    k0 = floor(a_start / step) .. floor((a_start + width) / step) + 1 are tested (one spare on
+    each side against rounding; the exact u-test decides). Returns (ranges, segment index) over
+    all U n beams, as `cast_rays` does.
     """
+    n_units = len(origins)
+    n_beams = len(directions) // n_units
     step = 2.0 * math.pi / n_beams
-    ranges = np.full(n_beams, np.inf)
-    index = np.full(n_beams, -1)
-    rel_p, rel_q = starts - origin, ends - origin
+    ranges = np.full(len(directions), np.inf)
+    index = np.full(len(directions), -1)
     edges = ends - starts
-    facing = np.flatnonzero(cross2(edges, -rel_p) < 0.0)
-    if len(facing) == 0:
+    rel_p = starts[None, :, :] - origins[:, None, :]  # (U, M, 2)
+    unit, edge = np.nonzero(cross2(edges[None], -rel_p) < 0.0)  # facing pairs
+    if len(unit) == 0:
         return ranges, index
-    rel_p, rel_q, edges = rel_p[facing], rel_q[facing], edges[facing]
-    bearing_p = (np.arctan2(rel_p[:, 1], rel_p[:, 0]) - yaw0) % (2.0 * math.pi)
-    bearing_q = (np.arctan2(rel_q[:, 1], rel_q[:, 0]) - yaw0) % (2.0 * math.pi)
+    rel_p = rel_p[unit, edge]
+    rel_q = ends[edge] - origins[unit]
+    two_pi = 2.0 * math.pi
+    bearing_p = (np.arctan2(rel_p[:, 1], rel_p[:, 0]) - yaws[unit]) % two_pi
+    bearing_q = (np.arctan2(rel_q[:, 1], rel_q[:, 0]) - yaws[unit]) % two_pi
     ccw = cross2(rel_p, rel_q) > 0.0
     arc_start = np.where(ccw, bearing_p, bearing_q)
-    width = (np.where(ccw, bearing_q, bearing_p) - arc_start) % (2.0 * math.pi)
+    width = (np.where(ccw, bearing_q, bearing_p) - arc_start) % two_pi
     k0 = np.floor(arc_start / step).astype(np.int64)
     count = np.floor((arc_start + width) / step).astype(np.int64) - k0 + 2
-    seg = np.repeat(np.arange(len(k0)), count)
-    offset = np.arange(len(seg)) - np.repeat(np.cumsum(count) - count, count)
-    beam = (k0[seg] + offset) % n_beams
-    bearing = yaw0 + beam * step
-    dx, dy = np.cos(bearing), np.sin(bearing)
-    e, w = edges[seg], rel_p[seg]
-    den = dx * e[:, 1] - dy * e[:, 0]
+    pair = np.repeat(np.arange(len(k0)), count)
+    offset = np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
+    beam = unit[pair] * n_beams + (k0[pair] + offset) % n_beams
+    d, e, w = directions[beam], edges[edge[pair]], rel_p[pair]
+    den = d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / den
-        u = (w[:, 0] * dy - w[:, 1] * dx) / den
+        u = (w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]) / den
     ok = (np.abs(den) > _EPS) & (t > _EPS) & (u >= 0.0) & (u <= 1.0)
-    np.minimum.at(ranges, beam[ok], t[ok])
-    nearest = ok & (t == ranges[beam])
-    index[beam[nearest]] = facing[seg[nearest]]
+    beam, t, pair = beam[ok], t[ok], pair[ok]
+    np.minimum.at(ranges, beam, t)
+    nearest = t == ranges[beam]
+    index[beam[nearest]] = edge[pair[nearest]]
     return ranges, index
 
 
@@ -134,6 +139,8 @@ class LidarArray:
         body = np.array(robot.outline)
         body_hits, _ = cast_rays(self.origins, self.directions, body, np.roll(body, -1, axis=0))
         self.visible = ~np.isfinite(body_hits)  # beams not blocked by the robot's own body
+        self._mount_origins = np.array([(m.x, m.y) for m in spec.mounts])
+        self._mount_yaws = np.array([m.yaw for m in spec.mounts])
         self._cos_max_incidence = math.cos(spec.max_incidence)
 
     @property
@@ -147,9 +154,7 @@ class LidarArray:
         """
         inv = _world_to_robot(robot_pose)
         s_r, e_r = starts @ inv[0] + inv[1], ends @ inv[0] + inv[1]
-        fans = [cast_fan(np.array((m.x, m.y)), m.yaw, self.spec.n_beams, s_r, e_r) for m in self.spec.mounts]
-        ranges = np.concatenate([f[0] for f in fans])
-        index = np.concatenate([f[1] for f in fans])
+        ranges, index = cast_fans(self._mount_origins, self._mount_yaws, self.directions, s_r, e_r)
         ranges[~self.visible] = np.inf
         index[~self.visible] = -1
         return ranges, index, s_r, e_r
