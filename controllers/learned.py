@@ -40,7 +40,10 @@ Actions: the policy's output a in [-1, 1]^2 passes through a dead zone of width 
     a' = sign(a) max(|a| - w, 0) / (1 - w),
 
 so "stop" (the env's success needs commanded |v| < 0.01 m/s, |omega| < 0.02 rad/s) is a set of
-outputs of width 2w rather than a single point a Gaussian policy's mean would have to hit.
+outputs of width 2w rather than a single point a Gaussian policy's mean would have to hit. The
+default w = 0.3: with PPO's initial action noise (sigma = e^-1 = 0.37) a stop is then drawn on
+both axes with probability ~0.3 per step near a zero mean; at w = 0.1 or 0.2 training runs
+learned to approach the cart and then hover without ever stopping.
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ SHIPPED = {"ppo": POLICY_DIR / "ppo_cartdock.zip", "sac": POLICY_DIR / "sac_cart
 FEATURE_NAMES = ("has_belief", "fresh", "x_s", "y_s", "cos_yaw_s", "sin_yaw_s", "odom_v", "odom_omega",
                  "estimate_age", "last_v", "last_omega")
 FEATURES_VERSION = 1
-DEFAULT_DEADZONE = 0.1
+DEFAULT_DEADZONE = 0.3
 AGE_CAP = 1.0  # s
 
 

@@ -10,8 +10,13 @@ What a run does:
   optionally under VecNormalize;
 - curriculum (optional): over the first ``curriculum_fraction`` of the timesteps the start-offset
   range grows linearly from ``curriculum_start`` of its full size (``start_y_max``,
-  ``start_yaw_max_deg``) to all of it, and during the first half of that span only the first
-  scenario is drawn; afterwards the scenarios are drawn uniformly;
+  ``start_yaw_max_deg``) to all of it, the success tolerance shrinks linearly from
+  ``tolerance_start`` times the paper's (+-35 mm, +-4 deg) to ``tolerance_end`` times it (below 1:
+  a margin for estimate noise the oracle lacks; evaluation always uses the paper's), and during the first
+  half of that span only the first scenario is drawn; afterwards the scenarios are drawn
+  uniformly. (The wide tolerance early makes stopping pay off before the policy is precise; without
+  it some seeds settle on never stopping: a stop outside tolerance costs ``failure_penalty`` = 5,
+  while hovering until truncation costs only ``time_penalty`` = 0.01 per step);
 - an EvalCallback on a separate env at the full offset range logs ``eval/success_rate`` from
   ``info["is_success"]`` (and keeps ``best/best_model.zip``), a CheckpointCallback saves the model
   and its VecNormalize statistics, the logger writes ``logs/progress.csv`` (and TensorBoard
@@ -80,6 +85,8 @@ class TrainConfig:
     curriculum: bool = True
     curriculum_fraction: float = 0.3
     curriculum_start: float = 0.25
+    tolerance_start: float = 2.0  # success tolerance x this at the start of the curriculum ...
+    tolerance_end: float = 1.0  # ... and x this from curriculum_fraction on (< 1: train tighter than the test)
     her: bool = False
     normalize: bool = True
     deadzone: float = DEFAULT_DEADZONE
@@ -93,7 +100,7 @@ class TrainConfig:
     gae_lambda: float = 0.95
     ent_coef: float = 0.0
     clip_range: float = 0.2
-    log_std_init: float = -0.5
+    log_std_init: float = -1.0
     # SAC
     buffer_size: int = 300_000
     learning_starts: int = 5_000
@@ -144,6 +151,9 @@ class TrainConfig:
         for name in ("oracle_dropout", "deadzone", "lidar_dropout"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        for name in ("tolerance_start", "tolerance_end"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("curriculum_fraction", "curriculum_start", "gamma", "gae_lambda"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"TrainConfig.{name} must be in (0, 1], got {getattr(self, name)!r}")
@@ -179,17 +189,19 @@ class TrainConfig:
 class CurriculumEnv(gym.Env):
     """CartDock-v0 over several scenarios: each reset picks a scenario and a start offset.
 
-    ``set_progress(p)`` (p in [0, 1], the share of training done) scales the offset range and
-    unlocks the scenarios when ``curriculum`` is on; with it off, or at p = 1, the full range and
-    all scenarios are used. An explicit ``options={"start_offset": ...}`` overrides the draw.
+    ``set_progress(p)`` (p in [0, 1], the share of training done) scales the offset range, widens
+    the success tolerance and unlocks the scenarios when ``curriculum`` is on; with it off, or at
+    p >= curriculum_fraction, the full offset range, the task's own tolerance (the paper's +-35 mm,
+    +-4 deg) and all scenarios are used. An explicit ``options={"start_offset": ...}`` overrides the
+    draw.
     """
 
     metadata = {"render_modes": [], "render_fps": 10}
 
     def __init__(self, scenarios=("SC",), observation: str = "estimate", localizer="oracle",
                  start_y_max: float = 0.10, start_yaw_max: float = math.radians(20.0), curriculum: bool = False,
-                 curriculum_fraction: float = 0.3, curriculum_start: float = 0.25, progress: float = 1.0,
-                 **env_kwargs):
+                 curriculum_fraction: float = 0.3, curriculum_start: float = 0.25, tolerance_start: float = 1.0,
+                 tolerance_end: float = 1.0, progress: float = 1.0, **env_kwargs):
         self.scenarios = tuple(scenarios)
         self.envs = [gym.make(dock_env.ENV_ID, scenario=s, observation=observation, localizer=localizer,
                               **env_kwargs) for s in self.scenarios]
@@ -200,6 +212,8 @@ class CurriculumEnv(gym.Env):
         self.start_y_max, self.start_yaw_max = start_y_max, start_yaw_max
         self.curriculum, self.curriculum_fraction, self.curriculum_start = curriculum, curriculum_fraction, \
             curriculum_start
+        self.tolerance_start, self.tolerance_end = float(tolerance_start), float(tolerance_end)
+        self._tolerance = 1.0
         self.progress = float(progress)
         self._rng = np.random.default_rng()
         self._seeded: set[int] = set()
@@ -209,11 +223,28 @@ class CurriculumEnv(gym.Env):
     def set_progress(self, progress: float) -> None:
         self.progress = float(np.clip(progress, 0.0, 1.0))
 
+    def _ramp(self) -> float:
+        return 1.0 if not self.curriculum else min(1.0, self.progress / self.curriculum_fraction)
+
     def offset_scale(self) -> float:
+        """Share of the full start-offset range drawn from now."""
+        return self.curriculum_start + (1.0 - self.curriculum_start) * self._ramp()
+
+    def tolerance_scale(self) -> float:
+        """Multiplier of the task's success tolerances (tol_x, tol_y, tol_yaw) from now."""
         if not self.curriculum:
-            return 1.0
-        ramp = min(1.0, self.progress / self.curriculum_fraction)
-        return self.curriculum_start + (1.0 - self.curriculum_start) * ramp
+            return self.tolerance_end
+        return self.tolerance_start + (self.tolerance_end - self.tolerance_start) * self._ramp()
+
+    def _apply_tolerance(self) -> None:
+        scale = self.tolerance_scale()
+        if scale == self._tolerance:
+            return
+        task = replace(self.task, tol_x=self.task.tol_x * scale, tol_y=self.task.tol_y * scale,
+                       tol_yaw=self.task.tol_yaw * scale)
+        for env in self.envs:
+            env.unwrapped.task = task
+        self._tolerance = scale
 
     def scenario_choices(self) -> tuple[int, ...]:
         if self.curriculum and self.progress < self.curriculum_fraction / 2:
@@ -233,6 +264,7 @@ class CurriculumEnv(gym.Env):
             self._sub_seeds = [int(s.generate_state(1)[0]) for s in sequence.spawn(len(self.envs))]
             self._seeded = set()
         self._active = int(self._rng.choice(self.scenario_choices()))
+        self._apply_tolerance()
         options = dict(options or {})
         if "start_offset" not in options:
             scale = self.offset_scale()
@@ -288,7 +320,10 @@ def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
         env = CurriculumEnv(scenarios, config.observation, _localizer(config), start_y_max=config.start_y_max,
                             start_yaw_max=math.radians(config.start_yaw_max_deg),
                             curriculum=config.curriculum and training, curriculum_fraction=config.curriculum_fraction,
-                            curriculum_start=config.curriculum_start, progress=0.0 if training else 1.0,
+                            curriculum_start=config.curriculum_start,
+                            tolerance_start=config.tolerance_start if training else 1.0,
+                            tolerance_end=config.tolerance_end if training else 1.0,
+                            progress=0.0 if training else 1.0,
                             **env_kwargs(config))
         return Monitor(PolicyAdapterWrapper(env, config.deadzone), info_keywords=("is_success",))
 
@@ -351,6 +386,7 @@ def _curriculum_callback():
             self.training_env.env_method("set_progress", progress)
             self.logger.record("curriculum/progress", progress)
             self.logger.record("curriculum/offset_scale", self.training_env.env_method("offset_scale")[0])
+            self.logger.record("curriculum/tolerance_scale", self.training_env.env_method("tolerance_scale")[0])
 
         def _on_training_start(self) -> None:
             self._set()
@@ -388,7 +424,8 @@ def policy_config(config: TrainConfig) -> dict:
                                "dropout": config.oracle_dropout},
                     "lidar": {"range_sigma": config.lidar_range_sigma, "dropout": config.lidar_dropout},
                     "start_y_max": config.start_y_max, "start_yaw_max_deg": config.start_yaw_max_deg,
-                    "curriculum": config.curriculum},
+                    "curriculum": config.curriculum, "tolerance_start": config.tolerance_start,
+                    "tolerance_end": config.tolerance_end},
             "train_config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
 
 
@@ -508,7 +545,10 @@ def measure_throughput(config: TrainConfig, timesteps: int = 20_000, repeats: in
 _HELP = {"algo": "ppo or sac", "observation": "env observation mode", "timesteps": "total env steps",
          "n_envs": "vectorised envs", "scenarios": "comma-separated training scenarios",
          "localizer": "oracle (fast; noise below) or gr/cl (slow: a scan per step)",
-         "curriculum": "widen start offsets and unlock scenarios over the first curriculum_fraction",
+         "curriculum": "widen start offsets, shrink the success tolerance and unlock scenarios over the first "
+                       "curriculum_fraction of training",
+         "tolerance_start": "success tolerance multiplier at the start of the curriculum",
+         "tolerance_end": "success tolerance multiplier once the curriculum is done (evaluation: 1)",
          "her": "HerReplayBuffer (needs --algo sac --obs goal)", "normalize": "VecNormalize observations",
          "deadzone": "action dead zone width (stop = outputs within it)",
          "eval_freq": "timesteps between evaluations (0: off)", "checkpoint_freq": "timesteps between checkpoints"}

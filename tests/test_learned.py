@@ -186,9 +186,14 @@ def test_plain_float_geometry_matches_the_pid_controllers(x, y, yaw, v, omega):
 
 def test_curriculum_env_widens_offsets_and_unlocks_scenarios():
     env = CurriculumEnv(("SC", "TW"), start_y_max=0.1, start_yaw_max=0.3, curriculum=True, curriculum_fraction=0.5,
-                        curriculum_start=0.2, progress=0.0)
+                        curriculum_start=0.2, tolerance_start=3.0, tolerance_end=0.5, progress=0.0)
+    paper = dock_env.TaskSpec()
     env.reset(seed=0)
     assert env.offset_scale() == pytest.approx(0.2) and env.scenario_choices() == (0,)
+    assert env.active.unwrapped.task.tol_x == pytest.approx(3 * paper.tol_x)
+    env.set_progress(0.25)
+    env.reset()
+    assert env.tolerance_scale() == pytest.approx(1.75) and env.offset_scale() == pytest.approx(0.6)
     env.set_progress(1.0)
     assert env.offset_scale() == 1.0 and env.scenario_choices() == (0, 1)
     seen = set()
@@ -197,4 +202,6 @@ def test_curriculum_env_widens_offsets_and_unlocks_scenarios():
         seen.add(info["scenario"])
         y, yaw = env.active.unwrapped.scene.params["start_offset"]
         assert abs(y) <= 0.1 and abs(yaw) <= 0.3
+        task = env.active.unwrapped.task
+        assert task.tol_yaw == pytest.approx(0.5 * paper.tol_yaw) and task.stop_distance == paper.stop_distance
     assert seen == {"SC", "TW"}
