@@ -209,3 +209,17 @@ def test_render_rgb_array_draws_the_scene():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # rails, walls, robot, points, frames
+
+
+def test_human_render_mode_runs_headless():
+    import matplotlib
+
+    matplotlib.use("Agg")  # no display here: the frame goes to an off-screen figure
+    env = gym.make("CartDock-v0", scenario="SC", render_mode="human")
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step([0.5, 0.0])
+    window = env.unwrapped._window
+    assert window is not None and window.get_array().shape == env.unwrapped.render_frame().shape
+    env.close()
+    assert env.unwrapped._window is None
