@@ -8,18 +8,18 @@ What a run does:
   picks a scenario and draws a start offset) wrapped in the policy adapters of
   `controllers.learned.PolicyAdapterWrapper` and a Monitor, in a DummyVecEnv (or SubprocVecEnv),
   optionally under VecNormalize;
-- curriculum (optional): over the first ``curriculum_fraction`` of the timesteps the start-offset
-  range grows linearly from ``curriculum_start`` of its full size (``start_y_max``,
-  ``start_yaw_max_deg``) to all of it, the success tolerance shrinks linearly from
-  ``tolerance_start`` times the paper's (+-35 mm, +-4 deg) to ``tolerance_end`` times it (below 1:
-  a margin for estimate noise the oracle lacks; evaluation always uses the paper's), and during the first
-  half of that span only the first scenario is drawn; afterwards the scenarios are drawn
-  uniformly. (The wide tolerance early makes stopping pay off before the policy is precise; without
-  it some seeds settle on never stopping: a stop outside tolerance costs ``failure_penalty`` = 5,
-  while hovering until truncation costs only ``time_penalty`` = 0.01 per step);
-- an EvalCallback on a separate env at the full offset range logs ``eval/success_rate`` from
-  ``info["is_success"]`` (and keeps ``best/best_model.zip``), a CheckpointCallback saves the model
-  and its VecNormalize statistics, the logger writes ``logs/progress.csv`` (and TensorBoard
+- curriculum (optional, `CurriculumEnv`): over the first ``curriculum_fraction`` of the timesteps,
+  starts move out from just in front of the cart mouth (``distance_start``) to the paper's 1.36 m,
+  start offsets widen to ``start_y_max``/``start_yaw_max_deg``, the success tolerance shrinks from
+  ``tolerance_start`` to ``tolerance_end`` times the paper's (+-35 mm, +-4 deg; below 1 leaves a
+  margin for estimate noise; evaluation always uses the paper's), and scenarios beyond the first
+  are unlocked half way. Without the near starts, runs tend to learn to approach and then stop or
+  hover in front of the mouth: entering the rails with 35 mm of clearance a side under
+  exploration noise collides often (-20), while hovering until truncation costs 0.01 per step;
+- an EvalCallback on a separate env (paper scenarios, full offset range, paper tolerance) logs
+  ``eval/success_rate`` from ``info["is_success"]`` and keeps the best policy in ``best/best_model.*``;
+  every ``checkpoint_freq`` steps the policy is saved as ``checkpoints/model_<steps>_steps.*``
+  (both loadable with ``controllers.make(algo, path=...)``); the logger writes ``logs/progress.csv`` (and TensorBoard
   event files when the ``tensorboard`` package is installed; it is not a dependency);
 - writes ``model.zip``, ``model.json`` (the policy config read by `controllers.make`, the env
   config, the training config and the exact command) and ``model.vecnormalize.pkl`` into the
@@ -85,6 +85,7 @@ class TrainConfig:
     curriculum: bool = True
     curriculum_fraction: float = 0.3
     curriculum_start: float = 0.25
+    distance_start: float = 0.5  # m: closest start (robot centre to the mouth) at the start of the curriculum
     tolerance_start: float = 2.0  # success tolerance x this at the start of the curriculum ...
     tolerance_end: float = 1.0  # ... and x this from curriculum_fraction on (< 1: train tighter than the test)
     her: bool = False
@@ -151,7 +152,7 @@ class TrainConfig:
         for name in ("oracle_dropout", "deadzone", "lidar_dropout"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
-        for name in ("tolerance_start", "tolerance_end"):
+        for name in ("distance_start", "tolerance_start", "tolerance_end"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("curriculum_fraction", "curriculum_start", "gamma", "gae_lambda"):
@@ -187,21 +188,31 @@ class TrainConfig:
 
 # --------------------------------------------------------------------------------------- envs
 class CurriculumEnv(gym.Env):
-    """CartDock-v0 over several scenarios: each reset picks a scenario and a start offset.
+    """CartDock-v0 over several scenarios: each reset picks a scenario, a start distance and offset.
 
-    ``set_progress(p)`` (p in [0, 1], the share of training done) scales the offset range, widens
-    the success tolerance and unlocks the scenarios when ``curriculum`` is on; with it off, or at
-    p >= curriculum_fraction, the full offset range, the task's own tolerance (the paper's +-35 mm,
-    +-4 deg) and all scenarios are used. An explicit ``options={"start_offset": ...}`` overrides the
-    draw.
+    With ``curriculum`` on, ``set_progress(p)`` (p in [0, 1], the share of training done) moves a
+    ramp r = min(1, p / curriculum_fraction) from 0 to 1, and each episode draws:
+
+    - the start distance (robot centre to the cart mouth): the task's own (1.36 m) with probability
+      r / 2, else uniform in [d_0, d_0 + r (1.36 - d_0)], d_0 = ``distance_start``: early episodes
+      begin just in front of the mouth, so entering the rails (35 mm of clearance a side) is learnt
+      before the long approach;
+    - the start offset: uniform within +-(start_y_max, start_yaw_max) times
+      ``curriculum_start + (1 - curriculum_start) r`` times (d / 1.36)^2 (small offsets when close);
+    - the success tolerance: the task's (the paper's +-35 mm, +-4 deg) times
+      ``tolerance_start + (tolerance_end - tolerance_start) r``;
+    - the scenario: the first one only while r < 1/2, then any.
+
+    With ``curriculum`` off: the task's start distance, the full offset range, the tolerance times
+    ``tolerance_end`` and any scenario. An explicit ``options={"start_offset": ...}`` overrides the draw.
     """
 
     metadata = {"render_modes": [], "render_fps": 10}
 
     def __init__(self, scenarios=("SC",), observation: str = "estimate", localizer="oracle",
                  start_y_max: float = 0.10, start_yaw_max: float = math.radians(20.0), curriculum: bool = False,
-                 curriculum_fraction: float = 0.3, curriculum_start: float = 0.25, tolerance_start: float = 1.0,
-                 tolerance_end: float = 1.0, progress: float = 1.0, **env_kwargs):
+                 curriculum_fraction: float = 0.3, curriculum_start: float = 0.25, distance_start: float = 0.5,
+                 tolerance_start: float = 1.0, tolerance_end: float = 1.0, progress: float = 1.0, **env_kwargs):
         self.scenarios = tuple(scenarios)
         self.envs = [gym.make(dock_env.ENV_ID, scenario=s, observation=observation, localizer=localizer,
                               **env_kwargs) for s in self.scenarios]
@@ -210,10 +221,9 @@ class CurriculumEnv(gym.Env):
         self.observation_mode, self.task, self.robot = first.observation_mode, first.task, first.robot
         self.dt = first.dt
         self.start_y_max, self.start_yaw_max = start_y_max, start_yaw_max
-        self.curriculum, self.curriculum_fraction, self.curriculum_start = curriculum, curriculum_fraction, \
-            curriculum_start
+        self.curriculum, self.curriculum_fraction = curriculum, curriculum_fraction
+        self.curriculum_start, self.distance_start = curriculum_start, distance_start
         self.tolerance_start, self.tolerance_end = float(tolerance_start), float(tolerance_end)
-        self._tolerance = 1.0
         self.progress = float(progress)
         self._rng = np.random.default_rng()
         self._seeded: set[int] = set()
@@ -223,31 +233,31 @@ class CurriculumEnv(gym.Env):
     def set_progress(self, progress: float) -> None:
         self.progress = float(np.clip(progress, 0.0, 1.0))
 
-    def _ramp(self) -> float:
+    def ramp(self) -> float:
         return 1.0 if not self.curriculum else min(1.0, self.progress / self.curriculum_fraction)
 
     def offset_scale(self) -> float:
-        """Share of the full start-offset range drawn from now."""
-        return self.curriculum_start + (1.0 - self.curriculum_start) * self._ramp()
+        """Share of the full start-offset range drawn from now (at the task's start distance)."""
+        return 1.0 if not self.curriculum else self.curriculum_start + (1.0 - self.curriculum_start) * self.ramp()
 
     def tolerance_scale(self) -> float:
         """Multiplier of the task's success tolerances (tol_x, tol_y, tol_yaw) from now."""
         if not self.curriculum:
             return self.tolerance_end
-        return self.tolerance_start + (self.tolerance_end - self.tolerance_start) * self._ramp()
+        return self.tolerance_start + (self.tolerance_end - self.tolerance_start) * self.ramp()
 
-    def _apply_tolerance(self) -> None:
-        scale = self.tolerance_scale()
-        if scale == self._tolerance:
-            return
-        task = replace(self.task, tol_x=self.task.tol_x * scale, tol_y=self.task.tol_y * scale,
-                       tol_yaw=self.task.tol_yaw * scale)
-        for env in self.envs:
-            env.unwrapped.task = task
-        self._tolerance = scale
+    def _draw_distance(self) -> float:
+        full = self.task.start_distance
+        if not self.curriculum:
+            return full
+        r = self.ramp()
+        if self._rng.random() < r / 2:
+            return full
+        low = min(self.distance_start, full)
+        return float(self._rng.uniform(low, low + r * (full - low)))
 
     def scenario_choices(self) -> tuple[int, ...]:
-        if self.curriculum and self.progress < self.curriculum_fraction / 2:
+        if self.curriculum and self.ramp() < 0.5:
             return (0,)
         return tuple(range(len(self.envs)))
 
@@ -264,10 +274,13 @@ class CurriculumEnv(gym.Env):
             self._sub_seeds = [int(s.generate_state(1)[0]) for s in sequence.spawn(len(self.envs))]
             self._seeded = set()
         self._active = int(self._rng.choice(self.scenario_choices()))
-        self._apply_tolerance()
+        distance, tol = self._draw_distance(), self.tolerance_scale()
+        task = self.task
+        self.active.unwrapped.task = replace(task, start_distance=distance, tol_x=task.tol_x * tol,
+                                             tol_y=task.tol_y * tol, tol_yaw=task.tol_yaw * tol)
         options = dict(options or {})
         if "start_offset" not in options:
-            scale = self.offset_scale()
+            scale = self.offset_scale() * (distance / task.start_distance) ** 2
             options["start_offset"] = (float(self._rng.uniform(-1, 1) * self.start_y_max * scale),
                                        float(self._rng.uniform(-1, 1) * self.start_yaw_max * scale))
         sub_seed = None
@@ -320,7 +333,7 @@ def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
         env = CurriculumEnv(scenarios, config.observation, _localizer(config), start_y_max=config.start_y_max,
                             start_yaw_max=math.radians(config.start_yaw_max_deg),
                             curriculum=config.curriculum and training, curriculum_fraction=config.curriculum_fraction,
-                            curriculum_start=config.curriculum_start,
+                            curriculum_start=config.curriculum_start, distance_start=config.distance_start,
                             tolerance_start=config.tolerance_start if training else 1.0,
                             tolerance_end=config.tolerance_end if training else 1.0,
                             progress=0.0 if training else 1.0,
@@ -385,8 +398,7 @@ def _curriculum_callback():
             progress = min(1.0, self.num_timesteps / self.total)
             self.training_env.env_method("set_progress", progress)
             self.logger.record("curriculum/progress", progress)
-            self.logger.record("curriculum/offset_scale", self.training_env.env_method("offset_scale")[0])
-            self.logger.record("curriculum/tolerance_scale", self.training_env.env_method("tolerance_scale")[0])
+            self.logger.record("curriculum/ramp", self.training_env.env_method("ramp")[0])
 
         def _on_training_start(self) -> None:
             self._set()
@@ -400,6 +412,30 @@ def _curriculum_callback():
             return True
 
     return CurriculumCallback
+
+
+def _policy_saver(config: TrainConfig, venv):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class PolicySaver(BaseCallback):
+        """Saves the policy with its config and VecNormalize statistics (loadable by controllers.make):
+        every ``every`` timesteps as ``STEM_<timesteps>_steps``, or, with ``every=0`` (as an
+        EvalCallback's callback_on_new_best), as ``STEM`` whenever called."""
+
+        def __init__(self, stem: Path, every: int = 0):
+            super().__init__()
+            self.stem, self.every, self._next = Path(stem), every, every
+
+        def _on_step(self) -> bool:
+            if self.every == 0:
+                save_policy(self.stem, self.model, venv, config, {"timesteps": int(self.num_timesteps)})
+            elif self.num_timesteps >= self._next:
+                self._next += self.every
+                save_policy(f"{self.stem}_{self.num_timesteps}_steps", self.model, venv, config,
+                            {"timesteps": int(self.num_timesteps)})
+            return True
+
+    return PolicySaver
 
 
 def tensorboard_available() -> bool:
@@ -424,7 +460,8 @@ def policy_config(config: TrainConfig) -> dict:
                                "dropout": config.oracle_dropout},
                     "lidar": {"range_sigma": config.lidar_range_sigma, "dropout": config.lidar_dropout},
                     "start_y_max": config.start_y_max, "start_yaw_max_deg": config.start_yaw_max_deg,
-                    "curriculum": config.curriculum, "tolerance_start": config.tolerance_start,
+                    "curriculum": config.curriculum, "distance_start": config.distance_start,
+                    "tolerance_start": config.tolerance_start,
                     "tolerance_end": config.tolerance_end},
             "train_config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}}
 
@@ -448,7 +485,7 @@ def save_policy(stem: str | Path, model, venv, config: TrainConfig, extra: dict 
 def train(config: TrainConfig, out: str | Path, export: str | Path | None = None, verbose: bool = True) -> dict:
     """Train, evaluate during training, save and (optionally) export; returns the train.json record."""
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.logger import configure
 
     out = Path(out)
@@ -463,6 +500,7 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
     if verbose:
         formats.insert(0, "stdout")
     model.set_logger(configure(str(out / "logs"), formats))
+    saver = _policy_saver(config, venv)
     callbacks = [_curriculum_callback()(config.timesteps)]
     eval_env = None
     if config.eval_freq:
@@ -472,12 +510,10 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
         eval_env.seed(config.seed + 10_000)
         callbacks.append(EvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
                                       eval_freq=max(1, config.eval_freq // config.n_envs),
-                                      log_path=str(out / "eval"), best_model_save_path=str(out / "best"),
-                                      deterministic=True, verbose=0))
+                                      log_path=str(out / "eval"), deterministic=True, verbose=0,
+                                      callback_on_new_best=saver(out / "best" / "best_model")))
     if config.checkpoint_freq:
-        callbacks.append(CheckpointCallback(save_freq=max(1, config.checkpoint_freq // config.n_envs),
-                                            save_path=str(out / "checkpoints"), name_prefix="model",
-                                            save_vecnormalize=config.normalize))
+        callbacks.append(saver(out / "checkpoints" / "model", every=config.checkpoint_freq))
     start = time.perf_counter()
     model.learn(total_timesteps=config.timesteps, callback=CallbackList(callbacks), progress_bar=False)
     wall = time.perf_counter() - start
@@ -548,6 +584,7 @@ _HELP = {"algo": "ppo or sac", "observation": "env observation mode", "timesteps
          "curriculum": "widen start offsets, shrink the success tolerance and unlock scenarios over the first "
                        "curriculum_fraction of training",
          "tolerance_start": "success tolerance multiplier at the start of the curriculum",
+         "distance_start": "m, the closest start distance (robot centre to the mouth) early in the curriculum",
          "tolerance_end": "success tolerance multiplier once the curriculum is done (evaluation: 1)",
          "her": "HerReplayBuffer (needs --algo sac --obs goal)", "normalize": "VecNormalize observations",
          "deadzone": "action dead zone width (stop = outputs within it)",

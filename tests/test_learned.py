@@ -34,9 +34,13 @@ def _valid_actions(actions, shape):
 def test_training_smoke_saves_and_reloads_a_model_that_predicts_valid_actions(tiny_ppo):
     out, record = tiny_ppo
     for name in ("model.zip", "model.json", "model.vecnormalize.pkl", "train.json", "logs/progress.csv",
-                 "best/best_model.zip", "eval/evaluations.npz", "exported.zip", "exported.json"):
+                 "best/best_model.zip", "best/best_model.json", "eval/evaluations.npz", "exported.zip",
+                 "exported.json", "exported.vecnormalize.pkl"):
         assert (out / name).is_file(), name
-    assert list((out / "checkpoints").glob("model_*_steps.zip"))
+    checkpoints = sorted((out / "checkpoints").glob("model_*_steps.zip"))
+    assert checkpoints
+    for path in (checkpoints[0], out / "best" / "best_model.zip"):
+        controllers.make("ppo", path=path).predict(np.zeros(7, np.float32))
     assert record["timesteps"] >= 256 and record["command"].startswith("cartdock train --algo ppo")
     policy = controllers.make("ppo", path=out / "model.zip")
     env = gym.make("CartDock-v0", scenario="SC")
@@ -184,24 +188,34 @@ def test_plain_float_geometry_matches_the_pid_controllers(x, y, yaw, v, omega):
     assert abs(dock_env.wrap_angle(got[2] - c.yaw)) < 1e-9
 
 
-def test_curriculum_env_widens_offsets_and_unlocks_scenarios():
+def test_curriculum_env_moves_starts_out_widens_offsets_and_unlocks_scenarios():
     env = CurriculumEnv(("SC", "TW"), start_y_max=0.1, start_yaw_max=0.3, curriculum=True, curriculum_fraction=0.5,
-                        curriculum_start=0.2, tolerance_start=3.0, tolerance_end=0.5, progress=0.0)
+                        curriculum_start=0.2, distance_start=0.5, tolerance_start=3.0, tolerance_end=0.5,
+                        progress=0.0)
     paper = dock_env.TaskSpec()
     env.reset(seed=0)
+    task = env.active.unwrapped.task
     assert env.offset_scale() == pytest.approx(0.2) and env.scenario_choices() == (0,)
-    assert env.active.unwrapped.task.tol_x == pytest.approx(3 * paper.tol_x)
+    assert task.tol_x == pytest.approx(3 * paper.tol_x) and task.start_distance == pytest.approx(0.5)
+    y, yaw = env.active.unwrapped.scene.params["start_offset"]
+    assert abs(y) <= 0.1 * 0.2 * (0.5 / 1.36) ** 2 + 1e-12
     env.set_progress(0.25)
     env.reset()
     assert env.tolerance_scale() == pytest.approx(1.75) and env.offset_scale() == pytest.approx(0.6)
+    assert 0.5 <= env.active.unwrapped.task.start_distance <= 0.5 + 0.5 * (paper.start_distance - 0.5) + 1e-9
     env.set_progress(1.0)
     assert env.offset_scale() == 1.0 and env.scenario_choices() == (0, 1)
-    seen = set()
-    for _ in range(20):
+    seen, distances = set(), []
+    for _ in range(30):
         _, info = env.reset()
         seen.add(info["scenario"])
         y, yaw = env.active.unwrapped.scene.params["start_offset"]
         assert abs(y) <= 0.1 and abs(yaw) <= 0.3
         task = env.active.unwrapped.task
         assert task.tol_yaw == pytest.approx(0.5 * paper.tol_yaw) and task.stop_distance == paper.stop_distance
-    assert seen == {"SC", "TW"}
+        distances.append(task.start_distance)
+    assert seen == {"SC", "TW"} and paper.start_distance in distances and min(distances) < 1.0
+    flat = CurriculumEnv(("SC",), curriculum=False, tolerance_end=0.7)
+    flat.reset(seed=1)
+    assert flat.active.unwrapped.task.start_distance == paper.start_distance
+    assert flat.active.unwrapped.task.tol_x == pytest.approx(0.7 * paper.tol_x)
