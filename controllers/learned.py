@@ -7,8 +7,9 @@ one shipped with the package):
 |---------------------------|-------------------------------------------------------------------|
 | ``STEM.zip``              | the SB3 model (``PPO.save`` / ``SAC.save``)                       |
 | ``STEM.json``             | the policy config: algo, observation mode, feature and action    |
-|                           | adapters, the training env config and the command that trained it |
-| ``STEM.vecnormalize.pkl`` | VecNormalize statistics, present iff the config says ``normalize`` |
+|                           | adapters, observation normalisation statistics (VecNormalize's),  |
+|                           | the training env config and the command that trained it           |
+| ``STEM.vecnormalize.pkl`` | SB3's VecNormalize pickle, to resume training (not needed to act) |
 
 The policy does not read the env's observation directly; the same two adapters run in training
 (`PolicyAdapterWrapper`) and in the controller (`LearnedController`), so both see one input:
@@ -145,12 +146,10 @@ def _robot_in_stop(cart: tuple[float, float, float], stop_distance: float) -> tu
 
 
 def _carry_forward(cart: tuple[float, float, float], v: float, omega: float, dt: float):
-    """inverse(Delta) * T_R_C with Delta the unicycle displacement of (v, omega) over dt."""
+    """inverse(Delta) * T_R_C with Delta = dock_env.robot.odometry_displacement(v, omega, dt)
+    = (v dt, v dt tan(omega dt / 2), omega dt)."""
     turn = omega * dt
-    if abs(turn) < 1e-9:
-        dx, dy = v * dt, 0.0
-    else:
-        dx, dy = v * math.sin(turn) / omega, v * (1.0 - math.cos(turn)) / omega
+    dx, dy = v * dt, v * dt * math.tan(0.5 * turn)
     c, s = math.cos(turn), math.sin(turn)
     px, py = cart[0] - dx, cart[1] - dy
     return c * px + s * py, -s * px + c * py, _wrap(cart[2] - turn)
@@ -273,13 +272,7 @@ class LearnedController:
         self.model = _algo_class(algo).load(zip_path, device=device, custom_objects=custom)
         self.normalizer = None
         if self.config.get("normalize", False):
-            vn_file = vecnormalize_path(zip_path)
-            if not vn_file.is_file():
-                raise FileNotFoundError(f"VecNormalize statistics not found: {vn_file} (config {cfg_file} "
-                                        "says normalize=true)")
-            with open(vn_file, "rb") as handle:
-                self.normalizer = pickle.load(handle)
-            self.normalizer.training = False
+            self.normalizer = _load_normalizer(self.config, zip_path)
         task, robot = self.config.get("task", {}), self.config.get("robot", {})
         self._feature_args = (task.get("stop_distance", TaskSpec().stop_distance),
                               task.get("control_dt", TaskSpec().control_dt),
@@ -340,8 +333,48 @@ class LearnedController:
                 desired = np.tile(np.array([0.0, 0.0, 1.0, 0.0], np.float32), (len(batch), 1))
                 x = {"observation": x, "achieved_goal": goals, "desired_goal": desired}
         if self.normalizer is not None:
-            x = self.normalizer.normalize_obs(x)
+            x = self.normalizer(x)
         return x
+
+
+class ObsNormalizer:
+    """VecNormalize's observation transform, clip((x - mean) / sqrt(var + eps), -clip, clip), from
+    statistics stored in the policy JSON (``obs_normalization``); per Dict key if keyed."""
+
+    def __init__(self, record: dict):
+        self.clip, self.epsilon = float(record["clip_obs"]), float(record["epsilon"])
+        self.stats = {key: (np.asarray(v["mean"], np.float64), np.asarray(v["var"], np.float64))
+                      for key, v in record["stats"].items()}
+
+    @staticmethod
+    def record(venv) -> dict:
+        """The JSON record of a VecNormalize's observation statistics."""
+        rms = venv.obs_rms if isinstance(venv.obs_rms, dict) else {"": venv.obs_rms}
+        return {"clip_obs": float(venv.clip_obs), "epsilon": float(venv.epsilon),
+                "stats": {key: {"mean": r.mean.tolist(), "var": r.var.tolist()} for key, r in rms.items()}}
+
+    def _one(self, x, key: str):
+        mean, var = self.stats[key]
+        return np.clip((x - mean) / np.sqrt(var + self.epsilon), -self.clip, self.clip).astype(np.float32)
+
+    def __call__(self, x):
+        if isinstance(x, dict):
+            return {k: self._one(v, k) if k in self.stats else v for k, v in x.items()}
+        return self._one(x, "")
+
+
+def _load_normalizer(config: dict, zip_path: Path):
+    """The JSON statistics if present, else the SB3 VecNormalize pickle beside the model."""
+    if "obs_normalization" in config:
+        return ObsNormalizer(config["obs_normalization"])
+    vn_file = vecnormalize_path(zip_path)
+    if not vn_file.is_file():
+        raise FileNotFoundError(f"VecNormalize statistics not found: {vn_file} (the config beside "
+                                f"{zip_path.name} says normalize=true)")
+    with open(vn_file, "rb") as handle:
+        normalizer = pickle.load(handle)
+    normalizer.training = False
+    return normalizer.normalize_obs
 
 
 def load_learned(algo: str, path=None, **kwargs) -> LearnedController:

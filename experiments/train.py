@@ -53,6 +53,7 @@ from controllers.learned import (
     DEFAULT_DEADZONE,
     FEATURE_NAMES,
     FEATURES_VERSION,
+    ObsNormalizer,
     PolicyAdapterWrapper,
     config_path,
     vecnormalize_path,
@@ -473,12 +474,16 @@ def _model_bytes(model) -> bytes:
 
 
 def save_policy(stem: str | Path, model, venv, config: TrainConfig, extra: dict | None = None) -> Path:
-    """Write STEM.zip, STEM.json and (if normalising) STEM.vecnormalize.pkl atomically; return the zip path."""
+    """Write STEM.zip, STEM.json and (if normalising) STEM.vecnormalize.pkl atomically; return the zip path.
+
+    The JSON carries the observation statistics too, so the zip and the JSON alone make a policy."""
     zip_path = Path(str(stem) + ".zip")
     write_atomic(zip_path, _model_bytes(model))
+    record = policy_config(config)
     if config.normalize:
         write_atomic(vecnormalize_path(zip_path), pickle.dumps(venv))
-    write_json(config_path(zip_path), {**policy_config(config), **(extra or {})})
+        record["obs_normalization"] = ObsNormalizer.record(venv)
+    write_json(config_path(zip_path), {**record, **(extra or {})})
     return zip_path
 
 

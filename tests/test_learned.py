@@ -1,4 +1,5 @@
 import math
+import pickle
 import shlex
 
 import gymnasium as gym
@@ -74,6 +75,9 @@ def test_the_controller_sees_what_the_policy_saw_in_training(tiny_ppo):
     normalisation)."""
     out, _ = tiny_ppo
     policy = controllers.make("ppo", path=out / "model.zip")
+    with open(out / "model.vecnormalize.pkl", "rb") as handle:
+        vecnormalize = pickle.load(handle)  # SB3's own transform, against the JSON statistics
+    vecnormalize.training = False
     raw = gym.make("CartDock-v0", scenario="DC")
     wrapped = learned.PolicyAdapterWrapper(gym.make("CartDock-v0", scenario="DC"), policy.deadzone)
     obs_raw, _ = raw.reset(seed=3)
@@ -82,7 +86,7 @@ def test_the_controller_sees_what_the_policy_saw_in_training(tiny_ppo):
     for _ in range(30):
         action, _ = policy.predict(obs_raw, episode_start=[start])
         start = False
-        model_action, _ = policy.model.predict(policy.normalizer.normalize_obs(obs_w[None]), deterministic=True)
+        model_action, _ = policy.model.predict(vecnormalize.normalize_obs(obs_w[None]), deterministic=True)
         np.testing.assert_allclose(action, learned.apply_deadzone(model_action[0], policy.deadzone), atol=1e-6)
         obs_raw, _, term, trunc, _ = raw.step(action)
         obs_w, _, term_w, trunc_w, _ = wrapped.step(model_action[0])
@@ -112,6 +116,7 @@ class RandomPolicy:
 def test_the_shipped_policy_loads_and_docks_better_than_a_random_policy():
     policy = controllers.make("ppo")
     assert policy.path == learned.SHIPPED["ppo"] and policy.path.stat().st_size < 1_000_000
+    assert not learned.vecnormalize_path(policy.path).exists()  # the zip and the JSON are the whole policy
     assert "command" in policy.config["training"]
     env = gym.make("CartDock-v0", scenario="SC", localizer="oracle")
     shipped = [controllers.run_trial(env, policy, seed=k, start_offset=o).success
