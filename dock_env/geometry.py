@@ -33,11 +33,14 @@ class Pose2D:
     yaw: float
 
     def __post_init__(self) -> None:
-        for name in ("x", "y", "yaw"):
-            value = float(getattr(self, name))
-            if not math.isfinite(value):
-                raise ValueError(f"Pose2D.{name} must be finite, got {value!r}")
-            object.__setattr__(self, name, value)
+        x, y, yaw = float(self.x), float(self.y), float(self.yaw)
+        if not math.isfinite(x + y + yaw):  # one test on the hot path; a non-finite sum is then inspected
+            for name, value in (("x", x), ("y", y), ("yaw", yaw)):
+                if not math.isfinite(value):
+                    raise ValueError(f"Pose2D.{name} must be finite, got {value!r}")
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "y", y)
+        object.__setattr__(self, "yaw", yaw)
 
     @property
     def matrix(self) -> np.ndarray:
