@@ -32,6 +32,12 @@ robot's pose in the stop frame S:
 | 8     | estimate_age   | s / 1 s    | time since the last estimate, capped at 1               |
 | 9, 10 | last_action    |            | the command sent last step (the drive lags behind it)   |
 
+Safety rule (estimate and goal modes, in training and in the controller alike): before the first
+estimate of an episode, and after more than 1 s without one, the command is zero whatever the
+policy outputs, as the PID controller waits and stops when lost. (Trained with the oracle, which
+always sees the cart, a policy has no sensible action for "no cart in view"; with GR at wide start
+offsets it drove away instead of waiting for the first detection.)
+
 For ``"scan"`` the features are the env's ranges unchanged. In goal mode the Dict keeps its goals;
 at inference the achieved goal (the TRUE pose in S while training, as in Gymnasium-Robotics) is
 replaced by the pose in S believed from the estimates, which is all a deployed robot knows.
@@ -97,6 +103,13 @@ class EstimateFeatures:
     def reset(self) -> None:
         self._belief: tuple[float, float, float] | None = None
         self.age = AGE_CAP
+        self._misses = 0
+
+    @property
+    def must_wait(self) -> bool:
+        """No estimate yet this episode, or none for more than AGE_CAP (the PID's "lost"): the
+        adapters then command a stop whatever the policy says."""
+        return self._belief is None or self._misses * self.dt > AGE_CAP + 1e-9
 
     def update(self, obs, last_action=(0.0, 0.0)) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64).reshape(-1)
@@ -105,9 +118,10 @@ class EstimateFeatures:
         v, omega = (float(obs[5]), float(obs[6])) if np.all(np.isfinite(obs[5:7])) else (0.0, 0.0)
         measurement = _measurement(obs)
         if measurement is not None:
-            self._belief, self.age = measurement, 0.0
+            self._belief, self.age, self._misses = measurement, 0.0, 0
         else:
-            self.age = min(self.age + self.dt, AGE_CAP)
+            self._misses += 1
+            self.age = min(self._misses * self.dt, AGE_CAP)
             if self._belief is not None:
                 self._belief = _carry_forward(self._belief, v, omega, self.dt)
         out = np.zeros(self.n_features, dtype=np.float32)
@@ -201,6 +215,8 @@ class PolicyAdapterWrapper(gym.Wrapper):
 
     def step(self, action):
         command = apply_deadzone(action, self.deadzone)
+        if self.mode != "scan" and self._features.must_wait:
+            command = np.zeros(2)
         obs, reward, terminated, truncated, info = self.env.step(command)
         self._last = command
         return self._adapt(obs), reward, terminated, truncated, info
@@ -318,6 +334,8 @@ class LearnedController:
         raw, _ = self.model.predict(policy_obs, deterministic=deterministic)
         raw = np.nan_to_num(np.asarray(raw, dtype=np.float64).reshape(n, 2), nan=0.0, posinf=1.0, neginf=-1.0)
         actions = apply_deadzone(raw, self.deadzone)
+        if self.observation_mode != "scan":
+            actions[[slot.must_wait for slot in self._slots]] = 0.0
         self._last = actions.copy()
         actions = actions.astype(np.float32)
         return (actions[0] if single else actions), state

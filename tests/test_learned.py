@@ -173,6 +173,26 @@ def test_train_command_round_trips_through_the_cli(tmp_path):
     assert config_from_args(build_parser().parse_args(argv)) == config
 
 
+def test_the_policy_waits_for_its_first_estimate_and_stops_when_lost(tiny_ppo):
+    policy = controllers.make("ppo", path=tiny_ppo[0] / "model.zip")
+
+    class FullSpeed:  # a model that always says "full ahead"
+        def predict(self, obs, deterministic=True):
+            return np.ones((len(obs), 2), np.float32), None
+
+    policy.model = FullSpeed()
+    none = np.array([0, 0, 0, 0, 0, 0, 0], np.float32)
+    action, _ = policy.predict(none, episode_start=[True])
+    assert np.all(action == 0) and policy.belief is None
+    policy.predict(np.array([1, 1.9, 0.02, 1, 0, 0.1, 0], np.float32))
+    for k in range(11):
+        action, _ = policy.predict(none)
+        assert np.all(action == 0) == (k == 10)  # lost after more than 1 s (10 steps) without an estimate
+    features = learned.EstimateFeatures()
+    features.update(none)
+    assert features.must_wait
+
+
 def test_dead_zone_maps_small_outputs_to_an_exact_stop():
     a = learned.apply_deadzone(np.array([0.05, -0.29, 0.3, 1.0, -2.0]), 0.3)
     np.testing.assert_allclose(a, [0, 0, 0, 1, -1])
