@@ -249,6 +249,10 @@ def vecnormalize_path(zip_path: Path) -> Path:
     return zip_path.with_suffix(".vecnormalize.pkl")
 
 
+def _zero(_progress_remaining: float) -> float:
+    return 0.0
+
+
 def _algo_class(algo: str):
     from stable_baselines3 import PPO, SAC
 
@@ -283,8 +287,11 @@ class LearnedController:
         self.algo, self.path = algo, zip_path
         self.observation_mode = self.config.get("observation", "estimate")
         self.deadzone = float(self.config.get("deadzone", DEFAULT_DEADZONE))
-        # SAC: no replay buffer is needed to act (and a HER buffer could not be built without an env)
-        custom = {"buffer_size": 1, "replay_buffer_class": None, "replay_buffer_kwargs": {}} if algo == "sac" else None
+        # Acting needs neither the training schedules (which may be classes of the training code) nor,
+        # for SAC, a replay buffer (a HER buffer could not even be built without an env).
+        custom = {"learning_rate": 0.0, "lr_schedule": _zero}
+        if algo == "sac":
+            custom.update(buffer_size=1, replay_buffer_class=None, replay_buffer_kwargs={})
         self.model = _algo_class(algo).load(zip_path, device=device, custom_objects=custom)
         self.normalizer = None
         if self.config.get("normalize", False):

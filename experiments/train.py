@@ -94,6 +94,7 @@ class TrainConfig:
     deadzone: float = DEFAULT_DEADZONE
     net_arch: tuple[int, ...] = (64, 64)
     learning_rate: float = 3e-4
+    lr_schedule: str = "linear"  # "linear": decays to 0 over training; or "constant"
     gamma: float = 0.99
     # PPO
     n_steps: int = 256
@@ -126,6 +127,8 @@ class TrainConfig:
             raise ValueError("TrainConfig.learning_starts must be >= n_envs * max_steps "
                              f"({self.n_envs * dock_env.TaskSpec().max_steps}) with her: HER samples only "
                              "from finished episodes")
+        if self.lr_schedule not in ("linear", "constant"):
+            raise ValueError(f"TrainConfig.lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}")
         if self.vec_env not in ("dummy", "subproc"):
             raise ValueError(f"TrainConfig.vec_env must be 'dummy' or 'subproc', got {self.vec_env!r}")
         if self.localizer not in TRAIN_LOCALIZERS:
@@ -364,14 +367,25 @@ def _normalize(config: TrainConfig, venv, training: bool):
     return VecNormalize(venv, training=False, norm_obs=True, norm_reward=False, norm_obs_keys=keys)
 
 
+class _Linear:
+    """SB3 schedule: value * progress_remaining (1 at the start, 0 at the end); picklable."""
+
+    def __init__(self, value: float):
+        self.value = value
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.value * progress_remaining
+
+
 def build_model(config: TrainConfig, venv):
     import torch
     from stable_baselines3 import PPO, SAC, HerReplayBuffer
 
     policy = "MultiInputPolicy" if config.observation == "goal" else "MlpPolicy"
     arch = list(config.net_arch)
+    lr = _Linear(config.learning_rate) if config.lr_schedule == "linear" else config.learning_rate
     if config.algo == "ppo":
-        return PPO(policy, venv, learning_rate=config.learning_rate, n_steps=config.n_steps,
+        return PPO(policy, venv, learning_rate=lr, n_steps=config.n_steps,
                    batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
                    gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
                    policy_kwargs={"net_arch": {"pi": arch, "vf": arch}, "activation_fn": torch.nn.Tanh,
@@ -379,7 +393,7 @@ def build_model(config: TrainConfig, venv):
                    seed=config.seed, device="cpu", verbose=0)
     her = {"replay_buffer_class": HerReplayBuffer,
            "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"}} if config.her else {}
-    return SAC(policy, venv, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+    return SAC(policy, venv, learning_rate=lr, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.sac_batch_size, gamma=config.gamma,
                train_freq=config.train_freq, gradient_steps=config.gradient_steps,
                policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu", verbose=0, **her)
@@ -593,6 +607,7 @@ _HELP = {"algo": "ppo or sac", "observation": "env observation mode", "timesteps
          "tolerance_end": "success tolerance multiplier once the curriculum is done (evaluation: 1)",
          "her": "HerReplayBuffer (needs --algo sac --obs goal)", "normalize": "VecNormalize observations",
          "deadzone": "action dead zone width (stop = outputs within it)",
+         "lr_schedule": "linear (decay to 0) or constant",
          "eval_freq": "timesteps between evaluations (0: off)", "checkpoint_freq": "timesteps between checkpoints"}
 
 
