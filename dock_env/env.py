@@ -210,10 +210,11 @@ class CartDockEnv(gym.Env):
         self._odom = (0.0, 0.0)
         self._command = (0.0, 0.0)
         self._trail = [self.world.pose]
-        self._distance = self._distance_to_target(self.world.pose)
+        self._distance = self._distance_to_target(relative(self._target, self.world.pose))
         self._scan: LidarScan | None = None
         self._localize()
-        info = self._info(self.world.pose, {}, False, "approach")
+        pose = self.world.pose
+        info = self._info(pose, relative(self.stop_world, pose), {}, False, "approach")
         return self._observation(), info
 
     # ------------------------------------------------------------------- step
@@ -242,13 +243,13 @@ class CartDockEnv(gym.Env):
         success = stopped and within and not collision
         terminated = collision or stopped or left_area
         truncated = not terminated and self._steps >= self.task.max_steps
-        terms = self._reward_terms(pose, success, collision, (stopped and not within) or left_area)
+        terms = self._reward_terms(in_target, success, collision, (stopped and not within) or left_area)
         reward = sum(terms.values())
         if go_on_to_pin:
             self._target, self._travelled = IDENTITY, 0.0
-            self._distance = self._distance_to_target(pose)
+            self._distance = self._distance_to_target(relative(self._target, pose))
         phase = "docked" if success else "failed" if terminated else self._phase(pose)
-        info = self._info(pose, terms, success, phase)
+        info = self._info(pose, in_stop, terms, success, phase)
         if self.render_mode == "human":
             self.render()
         return self._observation(), float(reward), terminated, truncated, info
@@ -326,29 +327,28 @@ class CartDockEnv(gym.Env):
                 "desired_goal": pose_goal(IDENTITY)}
 
     # ----------------------------------------------------------------- reward
-    def _distance_to_target(self, pose: Pose2D) -> float:
-        in_target = relative(self._target, pose)
+    def _distance_to_target(self, in_target: Pose2D) -> float:
+        """d of the robot pose ``in_target`` (R in the current target frame, S or C)."""
         return math.hypot(in_target.x, in_target.y) + self.reward_spec.yaw_weight * abs(in_target.yaw)
 
-    def _reward_terms(self, pose: Pose2D, success: bool, collision: bool, failure: bool) -> dict:
+    def _reward_terms(self, in_target: Pose2D, success: bool, collision: bool, failure: bool) -> dict:
         spec = self.reward_spec
         if self.observation_mode == "goal":
             obs = self._observation()
             reward = goal_reward(obs["achieved_goal"], obs["desired_goal"], {"collision": collision},
                                  self.task, spec, self.dt)
             return {"goal": float(reward)}
-        distance = self._distance_to_target(pose)
+        distance = self._distance_to_target(in_target)
         progress, self._distance = self._distance - distance, distance
         return {"progress": spec.progress_weight * progress, "time": -spec.time_penalty,
                 "success": spec.success_bonus * success, "collision": -spec.collision_penalty * collision,
                 "failure": -spec.failure_penalty * failure}
 
     # ------------------------------------------------------------------- info
-    def _info(self, pose: Pose2D, terms: dict, success: bool, phase: str) -> dict:
-        in_stop = relative(self.stop_world, pose)
+    def _info(self, pose: Pose2D, in_stop: Pose2D, terms: dict, success: bool, phase: str) -> dict:
         return {"truth": in_stop, "truth_cart": self._truth_cart, "estimate": self._estimate,
                 "errors": (in_stop.x, in_stop.y, in_stop.yaw), "stop_errors": self._stop_errors,
-                "pin_errors": inverse(self._truth_cart), "phase": phase, "is_success": success,
+                "pin_errors": pose, "phase": phase, "is_success": success,  # world frame = C
                 "collision": self.world.contacts > 0, "reward_terms": terms, "loc_ms": self._loc_ms,
                 "odometry": self._odom}
 

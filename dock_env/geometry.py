@@ -20,6 +20,8 @@ import numpy as np
 
 def wrap_angle(angle):
     """Wrap an angle (scalar or array, rad) into [-pi, pi)."""
+    if isinstance(angle, float | int):  # the hot path: plain Python arithmetic, no numpy round trip
+        return (angle + math.pi) % (2.0 * math.pi) - math.pi
     wrapped = (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 

@@ -29,21 +29,24 @@ from dock_env.geometry import Pose2D, relative
 from dock_env.specs import RobotSpec
 
 
-def limit_command(robot: RobotSpec, v_cmd: float, omega_cmd: float) -> tuple[float, float]:
-    """Clip a command to the velocity limits."""
-    return (min(max(v_cmd, -robot.v_max), robot.v_max),
-            min(max(omega_cmd, -robot.omega_max), robot.omega_max))
+class Drive:
+    """The drive model of the module docstring for a fixed physics step ``dt``."""
 
+    def __init__(self, robot: RobotSpec, dt: float):
+        self.robot = robot
+        self.gain = 1.0 if robot.motor_lag == 0 else 1.0 - math.exp(-dt / robot.motor_lag)
+        self.dv_max, self.dw_max = robot.accel_max * dt, robot.alpha_max * dt
 
-def drive_response(robot: RobotSpec, velocity: tuple[float, float], command: tuple[float, float],
-                   dt: float) -> tuple[float, float]:
-    """Body velocity (v, omega) after ``dt`` of lagged, rate-limited tracking of ``command``."""
-    gain = 1.0 if robot.motor_lag == 0 else 1.0 - math.exp(-dt / robot.motor_lag)
-    v, omega = velocity
-    v_cmd, omega_cmd = limit_command(robot, *command)
-    dv = min(max((v_cmd - v) * gain, -robot.accel_max * dt), robot.accel_max * dt)
-    dw = min(max((omega_cmd - omega) * gain, -robot.alpha_max * dt), robot.alpha_max * dt)
-    return v + dv, omega + dw
+    def limit(self, v_cmd: float, omega_cmd: float) -> tuple[float, float]:
+        """Clip a command to the velocity limits."""
+        r = self.robot
+        return min(max(v_cmd, -r.v_max), r.v_max), min(max(omega_cmd, -r.omega_max), r.omega_max)
+
+    def respond(self, v: float, omega: float, v_cmd: float, omega_cmd: float) -> tuple[float, float]:
+        """Body velocity after one ``dt`` of tracking a command already within the limits."""
+        dv = min(max((v_cmd - v) * self.gain, -self.dv_max), self.dv_max)
+        dw = min(max((omega_cmd - omega) * self.gain, -self.dw_max), self.dw_max)
+        return v + dv, omega + dw
 
 
 def odometry_displacement(v: float, omega: float, dt: float) -> Pose2D:

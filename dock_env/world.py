@@ -15,7 +15,7 @@ import math
 import pymunk
 
 from dock_env.geometry import Pose2D
-from dock_env.robot import drive_response
+from dock_env.robot import Drive
 from dock_env.scene import Scene
 from dock_env.specs import RobotSpec
 
@@ -36,6 +36,7 @@ class DockWorld:
     def __init__(self, scene: Scene, robot: RobotSpec, dt: float):
         self.robot_spec = robot
         self.dt = dt
+        self.drive = Drive(robot, dt)
         self.space = pymunk.Space()
         self.space.iterations = 10
         for solid in scene.solids:
@@ -74,10 +75,13 @@ class DockWorld:
 
     def step(self, command: tuple[float, float], substeps: int) -> None:
         """Advance ``substeps`` physics steps of ``dt`` while tracking ``command`` = (v, omega)."""
+        v_cmd, omega_cmd = self.drive.limit(*command)
+        v, omega = self.velocity
+        body, control, space, respond = self.body, self.control, self.space, self.drive.respond
         for _ in range(substeps):
-            self.velocity = drive_response(self.robot_spec, self.velocity, command, self.dt)
-            v, omega = self.velocity
-            angle = self.body.angle
-            self.control.velocity = (v * math.cos(angle), v * math.sin(angle))
-            self.control.angular_velocity = omega
-            self.space.step(self.dt)
+            v, omega = respond(v, omega, v_cmd, omega_cmd)
+            angle = body.angle
+            control.velocity = (v * math.cos(angle), v * math.sin(angle))
+            control.angular_velocity = omega
+            space.step(self.dt)
+        self.velocity = (v, omega)
