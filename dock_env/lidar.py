@@ -61,7 +61,7 @@ def cast_rays(origins: np.ndarray, directions: np.ndarray, starts: np.ndarray,
 
 
 def cast_fans(origins: np.ndarray, yaws: np.ndarray, directions: np.ndarray, starts: np.ndarray,
-              ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              ends: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """First hits of U fans of n evenly spaced beams: beam k of unit j leaves origins[j] along
     directions[j n + k], at bearing yaws[j] + k 2 pi / n.
 
@@ -72,18 +72,20 @@ def cast_fans(origins: np.ndarray, yaws: np.ndarray, directions: np.ndarray, sta
     cross(p - o, q - o) > 0 first) over width (a_end - a_start) mod 2 pi; beams
     k0 = floor(a_start / step) .. floor((a_start + width) / step) + 1 are tested (one spare on
     each side against rounding; the exact u-test decides). Returns (ranges, segment index) over
-    all U n beams, as `cast_rays` does.
+    all U n beams, as `cast_rays` does, and the cosine of each hit's incidence angle,
+    |cross(d, e)| / |e| (NaN where nothing is hit).
     """
     n_units = len(origins)
     n_beams = len(directions) // n_units
     step = 2.0 * math.pi / n_beams
     ranges = np.full(len(directions), np.inf)
     index = np.full(len(directions), -1)
+    cos_incidence = np.full(len(directions), np.nan)
     edges = ends - starts
     rel_p = starts[None, :, :] - origins[:, None, :]  # (U, M, 2)
     unit, edge = np.nonzero(cross2(edges[None], -rel_p) < 0.0)  # facing pairs
     if len(unit) == 0:
-        return ranges, index
+        return ranges, index, cos_incidence
     rel_p = rel_p[unit, edge]
     rel_q = ends[edge] - origins[unit]
     two_pi = 2.0 * math.pi
@@ -103,11 +105,14 @@ def cast_fans(origins: np.ndarray, yaws: np.ndarray, directions: np.ndarray, sta
         t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / den
         u = (w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]) / den
     ok = (np.abs(den) > _EPS) & (t > _EPS) & (u >= 0.0) & (u <= 1.0)
-    beam, t, pair = beam[ok], t[ok], pair[ok]
+    beam, t, pair, den = beam[ok], t[ok], pair[ok], den[ok]
     np.minimum.at(ranges, beam, t)
     nearest = t == ranges[beam]
-    index[beam[nearest]] = edge[pair[nearest]]
-    return ranges, index
+    won, hit_edge = beam[nearest], edge[pair[nearest]]
+    index[won] = hit_edge
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    cos_incidence[won] = np.abs(den[nearest]) / lengths[hit_edge]
+    return ranges, index, cos_incidence
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +144,7 @@ class LidarArray:
         body = np.array(robot.outline)
         body_hits, _ = cast_rays(self.origins, self.directions, body, np.roll(body, -1, axis=0))
         self.visible = ~np.isfinite(body_hits)  # beams not blocked by the robot's own body
+        self._blocked = np.flatnonzero(~self.visible)
         self._mount_origins = np.array([(m.x, m.y) for m in spec.mounts])
         self._mount_yaws = np.array([m.yaw for m in spec.mounts])
         self._cos_max_incidence = math.cos(spec.max_incidence)
@@ -148,26 +154,25 @@ class LidarArray:
         return len(self.origins)
 
     def true_ranges(self, robot_pose: Pose2D, starts: np.ndarray, ends: np.ndarray):
-        """Noise-free ranges (n_rays,) of every beam and the segment each hit (-1: none/blocked).
+        """Noise-free ranges (n_rays,) of every beam, the segment each hit (-1: none/blocked) and
+        the cosine of its incidence angle.
 
         ``starts``/``ends`` are CCW outline edges in the world frame; the robot is at ``robot_pose``.
         """
         inv = _world_to_robot(robot_pose)
         s_r, e_r = starts @ inv[0] + inv[1], ends @ inv[0] + inv[1]
-        ranges, index = cast_fans(self._mount_origins, self._mount_yaws, self.directions, s_r, e_r)
-        ranges[~self.visible] = np.inf
-        index[~self.visible] = -1
-        return ranges, index, s_r, e_r
+        ranges, index, cos_incidence = cast_fans(self._mount_origins, self._mount_yaws, self.directions, s_r, e_r)
+        ranges[self._blocked] = np.inf
+        index[self._blocked] = -1
+        return ranges, index, cos_incidence
 
     def scan(self, robot_pose: Pose2D, starts: np.ndarray, ends: np.ndarray,
              rng: np.random.Generator) -> LidarScan:
         """A noisy scan: Gaussian range noise, random and grazing-angle dropouts, range limits."""
         spec = self.spec
-        ranges, index, s_r, e_r = self.true_ranges(robot_pose, starts, ends)
+        ranges, index, cos_incidence = self.true_ranges(robot_pose, starts, ends)
         beams = np.flatnonzero(index >= 0)
-        edges = (e_r - s_r)[index[beams]]
-        directions = self.directions[beams]
-        cos_incidence = np.abs(cross2(directions, edges)) / np.hypot(edges[:, 0], edges[:, 1])
+        cos_incidence = cos_incidence[beams]
         true_range = ranges[beams]
         measured = true_range + rng.standard_normal(len(beams)) * (
             spec.range_sigma + spec.range_sigma_per_m * true_range)
@@ -176,7 +181,7 @@ class LidarArray:
         beams, measured = beams[valid], measured[valid]
         all_ranges = np.full(self.n_rays, np.inf)
         all_ranges[beams] = measured
-        points = self.origins[beams] + measured[:, None] * directions[valid]
+        points = self.origins[beams] + measured[:, None] * self.directions[beams]
         return LidarScan(all_ranges.reshape(len(spec.mounts), spec.n_beams), points, beams)
 
 

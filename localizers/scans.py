@@ -49,7 +49,7 @@ class ScanSimulator:
     def scan(self, robot: Pose2D, rng: np.random.Generator) -> LabelledScan:
         """One noisy scan at ``robot`` (world frame) and the owner of every point."""
         scan = self.lidar.scan(robot, self._starts, self._ends, rng)
-        _, segment, _, _ = self.lidar.true_ranges(robot, self._starts, self._ends)
+        _, segment, _ = self.lidar.true_ranges(robot, self._starts, self._ends)
         solids = [self.scene.solids[k] for k in self._solid_of_segment[segment[scan.beam_index]]]
         kinds = np.array([s.kind for s in solids], dtype=object)
         owners = np.array([s.owner for s in solids], dtype=object)

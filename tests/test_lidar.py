@@ -35,7 +35,7 @@ def test_ranges_match_pymunk_segment_queries(scenario, pose):
     scene = build_scene(scenario, cart, np.random.default_rng(7), 1.36)
     lidar = LidarArray(LidarSpec(), robot)
     starts, ends = outline_segments(scene.solids)
-    ranges, _, _, _ = lidar.true_ranges(pose, starts, ends)
+    ranges, _, _ = lidar.true_ranges(pose, starts, ends)
 
     space = pymunk.Space()
     for solid in scene.solids:
@@ -86,7 +86,7 @@ def test_noise_dropout_and_range_limits():
     wall = np.array([(1.0, -5.0), (1.0, 5.0)])  # a long wall 0.7 m in front of the mounts
     starts, ends = wall[1:], wall[:1]  # oriented so that its outside faces the robot
     pose = Pose2D(0.0, 0.0, 0.0)
-    true, index, _, _ = lidar.true_ranges(pose, starts, ends)
+    true, index, _ = lidar.true_ranges(pose, starts, ends)
     hits = index >= 0
     rng = np.random.default_rng(0)
     errors, kept = [], []
