@@ -49,8 +49,9 @@ Actions: the policy's output a in [-1, 1]^2 passes through a dead zone of width 
 so "stop" (the env's success needs commanded |v| < 0.01 m/s, |omega| < 0.02 rad/s) is a set of
 outputs of width 2w rather than a single point a Gaussian policy's mean would have to hit. The
 default w = 0.3: with PPO's initial action noise (sigma = e^-1 = 0.37) a stop is then drawn on
-both axes with probability ~0.3 per step near a zero mean; at w = 0.1 or 0.2 training runs
-learned to approach the cart and then hover without ever stopping.
+both axes with probability ~0.3 per step near a zero mean; our runs with w = 0.1 and 0.2 learned
+to approach the cart and then hover without ever stopping. Small commands stay available: the
+map is continuous and onto [-1, 1] outside the dead zone.
 """
 
 from __future__ import annotations

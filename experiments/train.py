@@ -88,7 +88,7 @@ class TrainConfig:
     curriculum_start: float = 0.25
     distance_start: float = 0.2  # m: closest start (robot centre to the mouth) at the start of the curriculum
     tolerance_start: float = 2.0  # success tolerance x this at the start of the curriculum ...
-    tolerance_end: float = 1.0  # ... and x this from curriculum_fraction on (< 1: train tighter than the test)
+    tolerance_end: float = 0.8  # ... and x this from curriculum_fraction on (< 1: train tighter than the test)
     her: bool = False
     normalize: bool = True
     deadzone: float = DEFAULT_DEADZONE
