@@ -244,3 +244,31 @@ def test_curriculum_env_moves_starts_out_widens_offsets_and_unlocks_scenarios():
     flat.reset(seed=1)
     assert flat.active.unwrapped.task.start_distance == paper.start_distance
     assert flat.active.unwrapped.task.tol_x == pytest.approx(0.7 * paper.tol_x)
+
+
+def test_learned_table_success_errors_and_time_to_dock():
+    import pandas as pd
+
+    from experiments.learned import learned_markdown, learned_table
+
+    rows = [{"condition": "paper", "scenario": s, "localizer": "gr", "controller": c, "success": ok,
+             "collided": False, "x_err_mm": x, "y_err_mm": 1.0, "yaw_err_deg": 0.1, "time_to_stop_s": t}
+            for s, c, ok, x, t in [("SC", "ppo", True, 2.0, 4.0), ("SC", "ppo", False, -50.0, 3.0),
+                                   ("SW", "ppo", True, 4.0, 5.0), ("SC", "pid", True, 0.0, 8.0)]]
+    table = learned_table(pd.DataFrame(rows))
+    ppo = table["paper"]["gr"]["ppo"]
+    assert ppo["SC"]["success_rate"] == 0.5 and ppo["all"]["n"] == 3
+    assert ppo["all"]["x_err_mm"]["mean"] == 3.0  # successful trials only
+    assert ppo["all"]["time_to_dock_s"]["median"] == 4.5
+    text = learned_markdown(table)
+    assert "| gr | ppo | 50 % | 100 % |" in text and "| gr | pid | 100 % | - |" in text
+
+
+@pytest.mark.slow
+def test_cartdock_learned_quick_writes_the_comparison(tmp_path):
+    from experiments.cli import main
+
+    assert main(["learned", "--quick", "--out", str(tmp_path), "--jobs", "2", "--no-progress",
+                 "--localizer", "oracle"]) == 0
+    for name in ("trials.csv", "learned.json", "learned.md", "summary.json", "summary_hard.json", "report.html"):
+        assert (tmp_path / name).is_file(), name
