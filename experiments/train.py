@@ -24,7 +24,7 @@ What a run does:
 - writes ``model.zip``, ``model.json`` (the policy config read by `controllers.make`, the env
   config, the training config and the exact command) and ``model.vecnormalize.pkl`` into the
   output directory, atomically, plus ``train.json`` (wall time, throughput, manifest);
-  ``--export STEM`` copies the three files to ``STEM.zip|.json|.vecnormalize.pkl``.
+  ``--export STEM`` writes the policy again as ``STEM.zip`` and ``STEM.json`` (all a policy needs).
 
 Training uses the oracle localizer by default (truth plus noise, no scan to cast or register,
 so thousands of steps per second); its noise and dropouts are parameters so the policy meets
@@ -60,7 +60,7 @@ from controllers.learned import (
 )
 from dock_env import LidarSpec, OracleLocalizer
 from dock_env.env import OBSERVATION_MODES
-from experiments.io import manifest, write_atomic, write_json
+from experiments.io import git_commit, manifest, write_atomic, write_json
 
 TRAIN_LOCALIZERS = ("oracle", "gr", "cl")
 
@@ -487,15 +487,19 @@ def _model_bytes(model) -> bytes:
     return buffer.getvalue()
 
 
-def save_policy(stem: str | Path, model, venv, config: TrainConfig, extra: dict | None = None) -> Path:
-    """Write STEM.zip, STEM.json and (if normalising) STEM.vecnormalize.pkl atomically; return the zip path.
+def save_policy(stem: str | Path, model, venv, config: TrainConfig, extra: dict | None = None,
+                vecnormalize: bool = True) -> Path:
+    """Write STEM.zip, STEM.json and (if normalising and ``vecnormalize``) STEM.vecnormalize.pkl
+    atomically; return the zip path.
 
-    The JSON carries the observation statistics too, so the zip and the JSON alone make a policy."""
+    The JSON carries the observation statistics too, so the zip and the JSON alone make a policy;
+    the pickle only serves to resume training (``--export`` leaves it out)."""
     zip_path = Path(str(stem) + ".zip")
     write_atomic(zip_path, _model_bytes(model))
     record = policy_config(config)
-    if config.normalize:
+    if config.normalize and vecnormalize:
         write_atomic(vecnormalize_path(zip_path), pickle.dumps(venv))
+    if config.normalize:
         record["obs_normalization"] = ObsNormalizer.record(venv)
     write_json(config_path(zip_path), {**record, **(extra or {})})
     return zip_path
@@ -536,7 +540,8 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
     start = time.perf_counter()
     model.learn(total_timesteps=config.timesteps, callback=CallbackList(callbacks), progress_bar=False)
     wall = time.perf_counter() - start
-    record = {"command": command, "wall_time_s": wall, "timesteps": int(model.num_timesteps),
+    record = {"command": command, "git_commit": git_commit(), "wall_time_s": wall,
+              "timesteps": int(model.num_timesteps),
               "steps_per_s": model.num_timesteps / wall, "torch_threads": torch.get_num_threads(),
               "vec_env": config.vec_env, "n_envs": config.n_envs,
               "log_formats": [f for f in formats if f != "stdout"],
@@ -545,7 +550,7 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
         record["note"] = "tensorboard is not installed: CSV logs only (logs/progress.csv)"
     zip_path = save_policy(out / "model", model, venv, config, {"training": record})
     if export is not None:
-        save_policy(export, model, venv, config, {"training": record})
+        save_policy(export, model, venv, config, {"training": record}, vecnormalize=False)
     venv.close()
     if eval_env is not None:
         eval_env.close()
@@ -625,7 +630,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     """One option per TrainConfig field (``--obs`` for ``observation``), plus --out and --export."""
     parser.add_argument("--out", required=True, help="output directory (model, logs, checkpoints)")
     parser.add_argument("--export", default=None, metavar="STEM",
-                        help="also write the policy to STEM.zip/.json/.vecnormalize.pkl, e.g. "
+                        help="also write the policy to STEM.zip and STEM.json, e.g. "
                              "controllers/policies/ppo_cartdock")
     parser.add_argument("--throughput", type=int, default=0, metavar="REPEATS",
                         help="instead of training, time REPEATS short runs of --timesteps steps; "

@@ -34,9 +34,10 @@ def _valid_actions(actions, shape):
 
 def test_training_smoke_saves_and_reloads_a_model_that_predicts_valid_actions(tiny_ppo):
     out, record = tiny_ppo
+    assert not (out / "exported.vecnormalize.pkl").exists()
     for name in ("model.zip", "model.json", "model.vecnormalize.pkl", "train.json", "logs/progress.csv",
                  "best/best_model.zip", "best/best_model.json", "eval/evaluations.npz", "exported.zip",
-                 "exported.json", "exported.vecnormalize.pkl"):
+                 "exported.json"):
         assert (out / name).is_file(), name
     checkpoints = sorted((out / "checkpoints").glob("model_*_steps.zip"))
     assert checkpoints
