@@ -19,6 +19,7 @@ rates, the stop errors of the successful trials and the time to dock.
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -146,6 +147,9 @@ def run_learned(out: str | Path, algo: str = "ppo", path: str | None = None,
               "base_seed": base_seed, "quick": quick, "localizers": list(localizers),
               "baselines": list(baselines), "conditions": list(conditions)}
     ref = "gr" if "gr" in localizers else localizers[0]
+    if path is not None and jobs > 1 and multiprocessing.get_start_method() != "fork":
+        raise ValueError(f"a policy path with jobs > 1 needs forked workers (start method here: "
+                         f"{multiprocessing.get_start_method()!r}); run with jobs=1")
     with _policy_override(algo, path):
         run_study(specs, out, jobs, name="learned", method=f"{ref}/{algo}", baseline=ref, config=config,
                   progress=progress)
