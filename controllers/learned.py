@@ -65,6 +65,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from controllers import belief
 from dock_env.geometry import Pose2D
 from dock_env.specs import RobotSpec, TaskSpec
 
@@ -117,17 +118,17 @@ class EstimateFeatures:
         if obs.shape != (7,):
             raise ValueError(f"observation must have shape (7,) (the 'estimate' layout), got {obs.shape}")
         v, omega = (float(obs[5]), float(obs[6])) if np.all(np.isfinite(obs[5:7])) else (0.0, 0.0)
-        measurement = _measurement(obs)
+        measurement = belief.measurement(obs)
         if measurement is not None:
             self._belief, self.age, self._misses = measurement, 0.0, 0
         else:
             self._misses += 1
             self.age = min(self._misses * self.dt, AGE_CAP)
             if self._belief is not None:
-                self._belief = _carry_forward(self._belief, v, omega, self.dt)
+                self._belief = belief.carry_forward(self._belief, v, omega, self.dt)
         out = np.zeros(self.n_features, dtype=np.float32)
         if self._belief is not None:
-            x, y, yaw = _robot_in_stop(self._belief, self.stop_distance)
+            x, y, yaw = belief.robot_in_stop(self._belief, self.stop_distance)
             out[:6] = (1.0, measurement is not None, x, y, math.cos(yaw), math.sin(yaw))
         out[6:9] = (v / self.v_max, omega / self.omega_max, self.age / AGE_CAP)
         out[9:] = np.clip(np.asarray(last_action, dtype=np.float64).reshape(2), -1.0, 1.0)
@@ -142,38 +143,8 @@ class EstimateFeatures:
         """(x, y, cos yaw, sin yaw) of the robot in S as believed; the nominal start if none yet."""
         if self._belief is None:
             return np.array([-1.26, 0.0, 1.0, 0.0], dtype=np.float32)
-        x, y, yaw = _robot_in_stop(self._belief, self.stop_distance)
+        x, y, yaw = belief.robot_in_stop(self._belief, self.stop_distance)
         return np.array([x, y, math.cos(yaw), math.sin(yaw)], dtype=np.float32)
-
-
-# Plain-float versions of controllers.pid.robot_in_stop / carry_forward (the Pose2D ones cost more
-# than the env step in training); tests check they agree.
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def _robot_in_stop(cart: tuple[float, float, float], stop_distance: float) -> tuple[float, float, float]:
-    """T_S_R = (T_R_C T_C_S)^-1 with T_C_S = (-stop_distance, 0, 0)."""
-    cx, cy, cyaw = cart
-    c, s = math.cos(cyaw), math.sin(cyaw)
-    sx, sy = cx - c * stop_distance, cy - s * stop_distance
-    return -c * sx - s * sy, s * sx - c * sy, _wrap(-cyaw)
-
-
-def _carry_forward(cart: tuple[float, float, float], v: float, omega: float, dt: float):
-    """inverse(Delta) * T_R_C with Delta = dock_env.robot.odometry_displacement(v, omega, dt)
-    = (v dt, v dt tan(omega dt / 2), omega dt)."""
-    turn = omega * dt
-    dx, dy = v * dt, v * dt * math.tan(0.5 * turn)
-    c, s = math.cos(turn), math.sin(turn)
-    px, py = cart[0] - dx, cart[1] - dy
-    return c * px + s * py, -s * px + c * py, _wrap(cart[2] - turn)
-
-
-def _measurement(obs: np.ndarray) -> tuple[float, float, float] | None:
-    if obs[0] < 0.5 or not np.all(np.isfinite(obs[1:5])) or math.hypot(obs[3], obs[4]) < 1e-6:
-        return None
-    return float(obs[1]), float(obs[2]), math.atan2(obs[4], obs[3])
 
 
 def feature_space() -> spaces.Box:

@@ -34,8 +34,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from controllers import belief
 from dock_env.geometry import Pose2D, compose, inverse
-from dock_env.robot import odometry_displacement
 from dock_env.specs import RobotSpec, TaskSpec
 
 
@@ -77,8 +77,8 @@ class PIDParams:
 
 
 def robot_in_stop(cart_in_robot: Pose2D, stop_distance: float) -> Pose2D:
-    """T_S_R = (T_R_C T_C_S)^-1 with T_C_S = (-stop_distance, 0, 0)."""
-    return inverse(compose(cart_in_robot, Pose2D(-stop_distance, 0.0, 0.0)))
+    """T_S_R = (T_R_C T_C_S)^-1 with T_C_S = (-stop_distance, 0, 0) (`controllers.belief`)."""
+    return Pose2D(*belief.robot_in_stop((cart_in_robot.x, cart_in_robot.y, cart_in_robot.yaw), stop_distance))
 
 
 def pursuit_curvature(robot_in_s: Pose2D, lookahead: float) -> float:
@@ -96,7 +96,7 @@ def speed_profile(distance: float, yaw_error: float, params: PIDParams) -> float
 
 def carry_forward(cart_in_robot: Pose2D, v: float, omega: float, dt: float) -> Pose2D:
     """The cart in the robot's new frame after an odometry step: inverse(Delta) * T_R_C."""
-    return compose(inverse(odometry_displacement(v, omega, dt)), cart_in_robot)
+    return Pose2D(*belief.carry_forward((cart_in_robot.x, cart_in_robot.y, cart_in_robot.yaw), v, omega, dt))
 
 
 class _Episode:
@@ -217,9 +217,5 @@ class PIDDockingController:
 
 def _measurement(obs: np.ndarray) -> Pose2D | None:
     """The cart estimate of an 'estimate' observation, None if invalid or non-finite."""
-    if obs[0] < 0.5 or not np.all(np.isfinite(obs[1:5])):
-        return None
-    norm = math.hypot(obs[3], obs[4])
-    if norm < 1e-6:
-        return None
-    return Pose2D(obs[1], obs[2], math.atan2(obs[4], obs[3]))
+    pose = belief.measurement(obs)
+    return None if pose is None else Pose2D(*pose)

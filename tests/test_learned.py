@@ -5,14 +5,11 @@ import shlex
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 import controllers
 import dock_env
 from controllers import learned
-from controllers.pid import carry_forward, robot_in_stop
-from dock_env import PAPER_START_OFFSETS, Pose2D
+from dock_env import PAPER_START_OFFSETS
 from experiments.cli import build_parser
 from experiments.train import CurriculumEnv, TrainConfig, config_from_args, train
 
@@ -200,18 +197,6 @@ def test_dead_zone_maps_small_outputs_to_an_exact_stop():
     x = np.linspace(-1, 1, 101)
     assert np.all(np.diff(learned.apply_deadzone(x, 0.3)) >= 0)  # monotone
     np.testing.assert_array_equal(learned.apply_deadzone(x, 0.0), x)
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.floats(-3, 3), st.floats(-1, 1), st.floats(-math.pi, math.pi), st.floats(-0.4, 0.4), st.floats(-1, 1))
-def test_plain_float_geometry_matches_the_pid_controllers(x, y, yaw, v, omega):
-    cart = Pose2D(x, y, yaw)
-    s = robot_in_stop(cart, 0.7)
-    np.testing.assert_allclose(learned._robot_in_stop((x, y, yaw), 0.7), (s.x, s.y, s.yaw), atol=1e-9)
-    c = carry_forward(cart, v, omega, 0.1)
-    got = learned._carry_forward((x, y, yaw), v, omega, 0.1)
-    np.testing.assert_allclose(got[:2], (c.x, c.y), atol=1e-9)
-    assert abs(dock_env.wrap_angle(got[2] - c.yaw)) < 1e-9
 
 
 def test_curriculum_env_moves_starts_out_widens_offsets_and_unlocks_scenarios():
