@@ -18,9 +18,7 @@ rates, the stop errors of the successful trials and the time to dock.
 
 from __future__ import annotations
 
-import contextlib
-import multiprocessing
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,40 +33,23 @@ HARD_SCENARIOS = (*PAPER_SCENARIOS, "random")
 
 def learned_trials(algo: str = "ppo", localizers: Sequence[str] = ("oracle", "gr"),
                    baselines: Sequence[str] = BASELINES, reps: int = 3, base_seed: int = 0,
-                   quick: bool = False, conditions: Sequence[str] = ("paper", "hard")) -> list:
-    """The learned policy and the PID baselines on the paper protocol and on the harder set."""
+                   quick: bool = False, conditions: Sequence[str] = ("paper", "hard"), path=None) -> list:
+    """The learned policy (``path``: a saved one, default the shipped one) and the PID baselines
+    on the paper protocol and on the harder set."""
     from experiments.protocol import build_trials
 
     ctrls = list(dict.fromkeys([*baselines, algo]))
+    paths = {} if path is None else {algo: str(path)}
     specs = []
     if "paper" in conditions:
         specs += build_trials(localizers=localizers, controllers_=ctrls, scenarios=PAPER_SCENARIOS,
-                              reps=2 if quick else reps, base_seed=base_seed, starts=1 if quick else None)
+                              reps=2 if quick else reps, base_seed=base_seed, starts=1 if quick else None,
+                              controller_paths=paths)
     if "hard" in conditions:
         specs += build_trials(localizers=localizers, controllers_=ctrls, scenarios=HARD_SCENARIOS,
                               reps=1 if quick else reps, base_seed=base_seed, condition="hard",
-                              starts=1 if quick else 3)
+                              starts=1 if quick else 3, controller_paths=paths)
     return specs
-
-
-@contextlib.contextmanager
-def _policy_override(algo: str, path: str | None) -> Iterator[None]:
-    """Point the runner's ``algo`` controller at ``path`` for the duration of a run.
-
-    The shared runner builds controllers from ``protocol.CONTROLLER_SPECS`` in its worker
-    processes (forked, so they see this change); without a path the shipped policy is used.
-    """
-    from experiments import protocol
-
-    if path is None:
-        yield
-        return
-    saved = protocol.CONTROLLER_SPECS[algo]
-    protocol.CONTROLLER_SPECS[algo] = {"name": algo, "path": str(path)}
-    try:
-        yield
-    finally:
-        protocol.CONTROLLER_SPECS[algo] = saved
 
 
 def learned_table(trials: pd.DataFrame) -> dict:
@@ -142,17 +123,13 @@ def run_learned(out: str | Path, algo: str = "ppo", path: str | None = None,
     unknown = sorted(set(baselines) - set(BASELINES) - {"pid+ukf"})
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; valid: pid, pid+ekf, pid+ukf")
-    specs = learned_trials(algo, localizers, baselines, reps, base_seed, quick, conditions)
+    specs = learned_trials(algo, localizers, baselines, reps, base_seed, quick, conditions, path)
     config = {"algo": algo, "policy": str(policy.path), "policy_config": policy.config, "reps": reps,
               "base_seed": base_seed, "quick": quick, "localizers": list(localizers),
               "baselines": list(baselines), "conditions": list(conditions)}
     ref = "gr" if "gr" in localizers else localizers[0]
-    if path is not None and jobs > 1 and multiprocessing.get_start_method() != "fork":
-        raise ValueError(f"a policy path with jobs > 1 needs forked workers (start method here: "
-                         f"{multiprocessing.get_start_method()!r}); run with jobs=1")
-    with _policy_override(algo, path):
-        run_study(specs, out, jobs, name="learned", method=f"{ref}/{algo}", baseline=ref, config=config,
-                  progress=progress)
+    run_study(specs, out, jobs, name="learned", method=f"{ref}/{algo}", baseline=ref, config=config,
+              progress=progress)
     trials = pd.read_csv(out / "trials.csv")
     trials = trials[trials["trial_id"].isin({s.trial_id for s in specs})]
     table = learned_table(trials)

@@ -64,6 +64,7 @@ class TrialSpec:
     start_yaw: float  # rad
     rep: int
     seed: int
+    controller_path: str = ""  # a saved policy for a learned controller ("": the shipped one)
 
     @property
     def trial_id(self) -> str:
@@ -91,12 +92,14 @@ def trial_seed(base_seed: int, condition: str, scenario: str, start_index: int, 
 
 def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequence[str] = ("pid",),
                  scenarios: Sequence[str] = PAPER_SCENARIOS, reps: int = 3, base_seed: int = 0,
-                 condition: str = "paper", starts: int | None = None) -> list[TrialSpec]:
+                 condition: str = "paper", starts: int | None = None,
+                 controller_paths: dict[str, str] | None = None) -> list[TrialSpec]:
     """The trial list: scenarios x starts x reps x localizers x controllers.
 
     condition "paper": the paper's three start offsets (``starts`` limits them to the first n).
     condition "hard": ``starts`` (default 3) offsets drawn uniformly within HARD_OFFSET_LIMITS,
-    the same for every scenario, with noisier lidars (HARD_LIDAR).
+    the same for every scenario, with noisier lidars (HARD_LIDAR). ``controller_paths`` maps a
+    learned controller's name ("ppo", "sac") to the saved policy its trials load.
     """
     _check_choices("localizer", localizers, LOCALIZERS)
     _check_choices("controller", controllers_, tuple(CONTROLLER_SPECS))
@@ -111,8 +114,9 @@ def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequenc
         y_max, yaw_max = HARD_OFFSET_LIMITS
         offsets = [(float(rng.uniform(-y_max, y_max)), float(rng.uniform(-yaw_max, yaw_max)))
                    for _ in range(starts or 3)]
+    paths = dict(controller_paths or {})
     return [TrialSpec(condition, scenario, loc, ctrl, k, y, yaw, rep,
-                      trial_seed(base_seed, condition, scenario, k, rep))
+                      trial_seed(base_seed, condition, scenario, k, rep), str(paths.get(ctrl, "")))
             for scenario in scenarios for k, (y, yaw) in enumerate(offsets) for rep in range(reps)
             for loc in localizers for ctrl in controllers_]
 
@@ -130,7 +134,10 @@ def _jitter(errors: np.ndarray) -> float:
 def run_one(spec: TrialSpec) -> dict:
     """Run one trial; return its CSV row and its trajectory (true pose in S, estimate in S)."""
     env = make_env(spec)
-    controller = controllers.make(**CONTROLLER_SPECS[spec.controller])
+    params = dict(CONTROLLER_SPECS[spec.controller])
+    if spec.controller_path:
+        params["path"] = spec.controller_path
+    controller = controllers.make(**params)
     result = controllers.run_trial(env, controller, seed=spec.seed, start_offset=(spec.start_y, spec.start_yaw))
     env.close()
     x_err, y_err, yaw_err = result.stop_errors

@@ -125,3 +125,13 @@ def test_bad_protocol_arguments_raise_value_error(tmp_path):
         build_trials(reps=0)
     with pytest.raises(ValueError, match="jobs"):
         run_trials(_oracle_specs(), Path(tmp_path), jobs=0)
+
+
+def test_a_learned_controllers_policy_path_reaches_the_trial():
+    from experiments.protocol import run_one
+
+    spec = build_trials(localizers=["oracle"], controllers_=["ppo"], reps=1,
+                        controller_paths={"ppo": "/no/such/policy.zip"})[0]
+    assert spec.controller_path == "/no/such/policy.zip"
+    with pytest.raises(FileNotFoundError, match="/no/such/policy"):
+        run_one(spec)
