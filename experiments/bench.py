@@ -96,15 +96,8 @@ def format_bench(results: dict) -> str:
             ratio = value.get("ratio_to_parking_v0")
             lines.append(f"  {name:<44} {value['median']:>10.0f}" + (f"   x{ratio:.1f} parking-v0" if ratio else ""))
     if "localizer_ms_per_scan" in results:
-        lines.append("localizer ms per scan:")
-        lines.extend(f"  {line}" for line in _format_nested(results["localizer_ms_per_scan"]))
+        from localizers.bench import format_table
+
+        lines.append(format_table(results["localizer_ms_per_scan"]))
     return "\n".join(lines)
 
-
-def _format_nested(obj, prefix: str = "") -> list[str]:
-    if isinstance(obj, dict):
-        out = []
-        for key, value in obj.items():
-            out.extend(_format_nested(value, f"{prefix}{key} / " if isinstance(value, dict) else f"{prefix}{key}: "))
-        return out
-    return [f"{prefix}{obj:.3f}" if isinstance(obj, float) else f"{prefix}{obj}"]
