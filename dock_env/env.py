@@ -92,8 +92,6 @@ from dock_env.specs import CartSpec, LidarSpec, RobotSpec, TaskSpec, _check_fini
 from dock_env.world import DockWorld
 
 OBSERVATION_MODES = ("estimate", "scan", "goal")
-ESTIMATE_FIELDS = ("est_valid", "cart_x", "cart_y", "cart_cos_yaw", "cart_sin_yaw", "odom_v",
-                   "odom_omega")
 _POSITION_BOUND = 20.0
 
 
@@ -137,6 +135,13 @@ def goal_reward(achieved_goal, desired_goal, info, task: TaskSpec, spec: RewardS
 
 def pose_goal(pose: Pose2D) -> np.ndarray:
     return np.array([pose.x, pose.y, math.cos(pose.yaw), math.sin(pose.yaw)], dtype=np.float32)
+
+
+def _achieved_goal(robot_in_stop: Pose2D) -> np.ndarray:
+    return np.clip(pose_goal(robot_in_stop), -_POSITION_BOUND, _POSITION_BOUND)
+
+
+DESIRED_GOAL = pose_goal(IDENTITY)  # the robot at S
 
 
 class CartDockEnv(gym.Env):
@@ -321,10 +326,9 @@ class CartDockEnv(gym.Env):
         if self.observation_mode == "scan":
             ranges = self.scan.ranges.reshape(-1)
             return np.where(np.isfinite(ranges), ranges, self.lidar_spec.range_max).astype(np.float32)
-        achieved = np.clip(pose_goal(relative(self.stop_world, self.world.pose)), -_POSITION_BOUND,
-                           _POSITION_BOUND)
-        return {"observation": self._estimate_vector(), "achieved_goal": achieved,
-                "desired_goal": pose_goal(IDENTITY)}
+        return {"observation": self._estimate_vector(),
+                "achieved_goal": _achieved_goal(relative(self.stop_world, self.world.pose)),
+                "desired_goal": DESIRED_GOAL.copy()}
 
     # ----------------------------------------------------------------- reward
     def _distance_to_target(self, in_target: Pose2D) -> float:
@@ -333,9 +337,8 @@ class CartDockEnv(gym.Env):
 
     def _reward_terms(self, in_target: Pose2D, success: bool, collision: bool, failure: bool) -> dict:
         spec = self.reward_spec
-        if self.observation_mode == "goal":
-            obs = self._observation()
-            reward = goal_reward(obs["achieved_goal"], obs["desired_goal"], {"collision": collision},
+        if self.observation_mode == "goal":  # goal mode always targets S, so in_target is R in S
+            reward = goal_reward(_achieved_goal(in_target), DESIRED_GOAL, {"collision": collision},
                                  self.task, spec, self.dt)
             return {"goal": float(reward)}
         distance = self._distance_to_target(in_target)
