@@ -68,7 +68,7 @@ def save_figure(fig: Figure, out_path: str | os.PathLike[str], dpi: int = 120) -
     return write_atomic(out_path, buf.getvalue())
 
 
-def _new_figure(w: float, h: float) -> Figure:
+def new_figure(w: float, h: float) -> Figure:
     fig = Figure(figsize=(w, h), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
@@ -122,7 +122,7 @@ def plot_success_rates(trials: pd.DataFrame, out_path: str | os.PathLike[str]) -
     counts = stats.success_counts(df)
     scen, methods = _scenarios(df), _methods(df)
     face, edge = _colors(methods)
-    fig = _new_figure(max(5.0, 1.4 * len(scen) + 2), 3.6)
+    fig = new_figure(max(5.0, 1.4 * len(scen) + 2), 3.6)
     ax = fig.add_subplot()
     width = 0.8 / max(1, len(methods))
     x = np.arange(len(scen))
@@ -228,7 +228,7 @@ def plot_error_boxplots(trials: pd.DataFrame, out_path: str | os.PathLike[str], 
     between scenarios within that method.
     """
     df = _frame(trials)
-    fig = _new_figure(4.6 * len(errors), 4.2)
+    fig = new_figure(4.6 * len(errors), 4.2)
     axes = fig.subplots(1, len(errors), squeeze=False)[0]
     for k, (ax, err) in enumerate(zip(axes, errors, strict=True)):
         if summary is not None and err in summary.get("simple_effects", {}):
@@ -264,7 +264,7 @@ def plot_error_reduction(trials: pd.DataFrame, out_path: str | os.PathLike[str],
             if s not in scen:
                 scen.append(s)
     bars = [*scen, "mean"]
-    fig = _new_figure(8.0, 3.8)
+    fig = new_figure(8.0, 3.8)
     ax = fig.add_subplot()
     width = 0.8 / len(bars)
     x = np.arange(len(groups))
@@ -369,7 +369,7 @@ def plot_trajectories(trajectories: pd.DataFrame | Iterable[dict[str, Any]], out
     methods = _plot_order(stats.ordered_methods(df["method"]))
     _, edge = _colors(methods)
     styles = {"gr": "-", "cl": "--"}
-    fig = _new_figure(3.2 * len(scen) + 0.5, 6.0)
+    fig = new_figure(3.2 * len(scen) + 0.5, 6.0)
     axes = fig.subplots(2, len(scen), squeeze=False)
     labelled: set[str] = set()
     for i, s in enumerate(scen):

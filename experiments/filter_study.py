@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from experiments.figures import _new_figure, save_figure
+from experiments.figures import new_figure, save_figure
 
 TABLE_COLUMNS = ["condition", "localizer", "controller", "n", "success_pct", "y_err_std_mm", "yaw_err_std_deg",
                  "x_err_abs_mean_mm", "est_y_jitter_mm", "belief_y_jitter_mm", "est_yaw_jitter_deg",
@@ -57,7 +57,7 @@ def plot_filter_study(table: pd.DataFrame, out_path: str | os.PathLike[str]) -> 
     measures = [("y_err_std_mm", "sd of y_err at the stop [mm]"), ("belief_y_jitter_mm", "jitter of y acted on [mm]"),
                 ("success_pct", "success [%]")]
     bars = int(table.groupby("condition").size().max())
-    fig = _new_figure(max(4.2, 0.5 * bars) * len(measures), 3.6 * len(conditions))
+    fig = new_figure(max(4.2, 0.5 * bars) * len(measures), 3.6 * len(conditions))
     axes = fig.subplots(len(conditions), len(measures), squeeze=False)
     for row, condition in enumerate(conditions):
         sub = table[table["condition"] == condition]

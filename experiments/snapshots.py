@@ -11,7 +11,7 @@ import gymnasium as gym
 
 import localizers
 from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS
-from experiments.figures import _new_figure, save_figure
+from experiments.figures import new_figure, save_figure
 from localizers.plot import plot_estimate
 
 
@@ -19,7 +19,7 @@ def plot_recognition(out_path: str | os.PathLike[str], localizer_names: Sequence
                      scenarios: Sequence[str] = PAPER_SCENARIOS, seed: int = 0,
                      start_offset=PAPER_START_OFFSETS[0]) -> Path:
     """A grid of panels (localizer x scenario) of the first scan of an episode; returns the path."""
-    fig = _new_figure(3.6 * len(scenarios), 3.4 * len(localizer_names))
+    fig = new_figure(3.6 * len(scenarios), 3.4 * len(localizer_names))
     axes = fig.subplots(len(localizer_names), len(scenarios), squeeze=False)
     for col, scenario in enumerate(scenarios):
         env = gym.make("CartDock-v0", scenario=scenario, localizer=None)
