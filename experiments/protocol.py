@@ -40,6 +40,7 @@ import dock_env
 from controllers import belief
 from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS, LidarSpec, TaskSpec
 from dock_env.realism import PROFILES, realism_kwargs
+from experiments import env_overrides
 from experiments.backends import check_backend
 from experiments.io import TRAJECTORIES_CSV, TRIALS_CSV, TRIALS_DIR, write_atomic
 
@@ -51,7 +52,7 @@ TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller",
                  "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",
                  "steps", "time_to_stop_s", "est_rate", "est_y_jitter_mm", "est_yaw_jitter_deg",
                  "belief_y_jitter_mm", "belief_yaw_jitter_deg", "loc_ms_median", "profile", "deskew",
-                 "start_distance_m"]
+                 "start_distance_m", "variant", "prior"]
 TRAJECTORY_COLUMNS = ["trial_id", "scenario", "localizer", "controller", "t_s", "x_mm", "y_mm", "yaw_deg",
                       "est_x_mm", "est_y_mm", "est_yaw_deg"]
 DEFAULT_START_DISTANCE = TaskSpec().start_distance  # m (paper V-A: 1.36)
@@ -72,16 +73,28 @@ class TrialSpec:
     profile: str = "ideal"  # a realism profile (dock_env.realism.PROFILES)
     deskew: bool = False  # de-skew rotating scans by odometry before localizing
     start_distance: float = DEFAULT_START_DISTANCE  # m, robot centre to the cart mouth at the start
+    variant: str = ""  # names what env_overrides change (a robustness family, a sensitivity setting)
+    env_overrides: str = ""  # changes to the env's specs and scene (experiments.env_overrides.encode)
+    prior: bool = False  # the localization stage tracks the navigation prior (dock_env.localization_stage)
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
             raise ValueError(f"unknown realism profile {self.profile!r}; valid: {', '.join(PROFILES)}")
+        if not isinstance(self.prior, bool):
+            raise ValueError(f"TrialSpec.prior must be a bool, got {self.prior!r}")
+        if self.env_overrides and not self.variant:
+            raise ValueError("TrialSpec.env_overrides needs a variant: the name that keeps its trial ids apart")
+        if self.variant and not self.variant.replace("_", "").replace(".", "").isalnum():
+            raise ValueError(f"TrialSpec.variant must be letters, digits, '_' or '.', got {self.variant!r}")
+        if self.env_overrides:
+            env_overrides.check_scene(self.env_overrides, self.scenario)
 
     @property
     def trial_id(self) -> str:
-        """Unique per trial; the ideal profile without de-skew at the task's start distance adds
-        nothing (ids of earlier studies hold); another distance adds ``-d<mm>``."""
+        """Unique per trial; the ideal profile without de-skew, variant or prior at the task's start
+        distance adds nothing (ids of earlier studies hold); another distance adds ``-d<mm>``."""
         extra = ("" if self.profile == "ideal" else f"-{self.profile}") + ("-deskew" if self.deskew else "")
+        extra += (f"-{self.variant}" if self.variant else "") + ("-prior" if self.prior else "")
         if self.start_distance != DEFAULT_START_DISTANCE:
             extra += f"-d{round(self.start_distance * 1000)}"
         return (f"{self.condition}-{self.scenario}-{self.localizer}-{self.controller}{extra}"
@@ -147,10 +160,13 @@ def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequenc
 
 
 def make_env(spec: TrialSpec):
-    """The env of a trial: its scenario and localizer, the condition's lidar, the realism profile on top."""
+    """The env of a trial: its scenario and localizer, the condition's lidar, the trial's env
+    overrides (`experiments.env_overrides`), the realism profile on top."""
     lidar = LidarSpec(**HARD_LIDAR) if spec.condition == "hard" else LidarSpec()
+    specs = env_overrides.env_kwargs(spec.env_overrides, lidar)
+    lidar, task = specs.pop("lidar"), specs.pop("task")
     return gym.make(dock_env.ENV_ID, scenario=spec.scenario, localizer=spec.localizer, deskew=spec.deskew,
-                    **realism_kwargs(spec.profile, lidar=lidar))
+                    prior=spec.prior, **specs, **realism_kwargs(spec.profile, lidar=lidar, task=task))
 
 
 def _jitter(errors: np.ndarray) -> float:
@@ -183,6 +199,7 @@ def run_one(spec: TrialSpec) -> dict:
         "belief_yaw_jitter_deg": math.degrees(_jitter(belief_err[:, 2])),
         "loc_ms_median": float(np.median(finite_ms)) if len(finite_ms) else 0.0,
         "profile": spec.profile, "deskew": spec.deskew, "start_distance_m": spec.start_distance,
+        "variant": spec.variant, "prior": spec.prior,
     }
     estimate_in_s = _estimates_in_stop(result.raw_estimates, env.unwrapped.task.stop_distance)
     trajectory = {
