@@ -26,7 +26,6 @@ same for every method and profile (paired comparisons), whatever backend or work
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -36,6 +35,7 @@ import numpy as np
 import controllers
 import dock_env
 from dock_env.realism import PROFILES
+from experiments.io import read_mapping_file
 from experiments.protocol import DEFAULT_START_DISTANCE, TrialSpec, name_key, trial_seed
 
 CONDITION = "sweep"
@@ -168,23 +168,7 @@ def grid_from_dict(data: dict, name: str = "sweep") -> Grid:
 def load_grid(path: str | Path) -> Grid:
     """Read a grid file: ``.json``, or ``.yaml``/``.yml`` (needs PyYAML)."""
     path = Path(path)
-    text = path.read_text()
-    if path.suffix in (".yaml", ".yml"):
-        try:
-            import yaml
-        except ImportError:
-            raise ValueError(f"{path}: YAML grids need PyYAML (pip install pyyaml), or give the grid as JSON") from None
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as error:
-            raise ValueError(f"{path} is not valid YAML: {error}") from None
-    elif path.suffix == ".json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as error:
-            raise ValueError(f"{path} is not valid JSON: {error}") from None
-    else:
-        raise ValueError(f"{path}: a grid file ends in .json, .yaml or .yml")
+    data = read_mapping_file(path, "grid")
     return grid_from_dict(data, name=path.stem)
 
 

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 from controllers.learned import PolicyAdapterWrapper
+from controllers.policy_io import vecnormalize_path
 from dock_env import LidarSpec, OracleLocalizer
 from experiments.training.config import TrainConfig
 from experiments.training.curriculum import CurriculumEnv
@@ -94,6 +96,20 @@ def build_model(config: TrainConfig, venv):
                learning_starts=config.learning_starts, batch_size=config.sac_batch_size, gamma=config.gamma,
                train_freq=config.train_freq, gradient_steps=config.gradient_steps,
                policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu", verbose=0, **her)
+
+
+def resume_model(config: TrainConfig, stem, venv):
+    """(VecNormalize-wrapped venv, model) continuing a policy saved by `run.save_policy` under
+    ``config``: its weights, optimiser state and timestep count, and its normalisation statistics
+    (STEM.vecnormalize.pkl), on the fresh envs ``venv``."""
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    zip_path = Path(str(stem) + ".zip")
+    if config.normalize:
+        venv = VecNormalize.load(str(vecnormalize_path(zip_path)), venv)
+    algo = PPO if config.algo == "ppo" else SAC
+    return venv, algo.load(zip_path, env=venv, device="cpu")
 
 
 def curriculum_callback():

@@ -12,6 +12,7 @@ from experiments.io import manifest, write_json
 from experiments.training.config import TrainConfig
 from experiments.training.run import train
 from experiments.training.throughput import measure_throughput
+from experiments.training.tune_cli import add_tune_arguments, check_tune_options, main_tune
 
 _HELP = {
     "algo": "stable-baselines3 algorithm",
@@ -101,6 +102,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(flag, type=_tuple_parser(kind), **kwargs)
         else:
             parser.add_argument(flag, type=type(default), **kwargs)
+    add_tune_arguments(parser)
     parser.epilog = ("The shipped policy: see controllers/policies/README.md for its exact command.")
 
 
@@ -112,7 +114,10 @@ def main_train(args: argparse.Namespace) -> int:
     """``cartdock train``."""
     import torch
 
+    check_tune_options(args)
     config = config_from_args(args)
+    if args.tune:
+        return main_tune(args, config)  # each trial sets its own torch threads, in its worker
     torch.set_num_threads(config.torch_threads)  # this process is the command's own
     if args.throughput:
         record = measure_throughput(config, timesteps=config.timesteps, repeats=args.throughput)

@@ -12,7 +12,7 @@ from controllers.base import EnvBinding
 from controllers.learned import FEATURE_NAMES
 from controllers.policy_io import FEATURES_VERSION, write_policy
 from experiments.io import git_commit, manifest, write_json
-from experiments.training.build import build_model, build_vec_env, curriculum_callback, normalize
+from experiments.training.build import build_model, build_vec_env, curriculum_callback, normalize, resume_model
 from experiments.training.config import TrainConfig, train_config_record
 
 
@@ -53,8 +53,15 @@ def save_policy(stem: str | Path, model, venv, config: TrainConfig, extra: dict 
     return write_policy(stem, model, record, venv if config.normalize else None, vecnormalize=vecnormalize)
 
 
-def train(config: TrainConfig, out: str | Path, export: str | Path | None = None, verbose: bool = True) -> dict:
-    """Train, evaluate during training, save and (optionally) export; returns the train.json record."""
+def train(config: TrainConfig, out: str | Path, export: str | Path | None = None, verbose: bool = True,
+          after_eval=None, resume: str | Path | None = None) -> dict:
+    """Train, evaluate during training, save and (optionally) export; returns the train.json record.
+
+    ``after_eval``: an SB3 callback run after every evaluation (EvalCallback's
+    ``callback_after_eval``; its ``parent`` is the EvalCallback). ``resume``: the stem of a policy
+    saved during a run of this config (`save_policy`, with its VecNormalize pickle): training goes
+    on from its weights, normalisation statistics and timestep count up to ``config.timesteps``
+    (the envs and the random streams start afresh; a SAC replay buffer starts empty)."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.logger import configure
@@ -63,9 +70,12 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
     out.mkdir(parents=True, exist_ok=True)
     command = config.command(out, export)
     venv = build_vec_env(config, config.n_envs, training=True)
-    if config.normalize:
-        venv = normalize(config, venv, training=True)
-    model = build_model(config, venv)
+    if resume is not None:
+        venv, model = resume_model(config, resume, venv)
+    else:
+        if config.normalize:
+            venv = normalize(config, venv, training=True)
+        model = build_model(config, venv)
     formats = ["csv"] + (["tensorboard"] if tensorboard_available() else [])
     if verbose:
         formats.insert(0, "stdout")
@@ -81,11 +91,13 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
         callbacks.append(EvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
                                       eval_freq=max(1, config.eval_freq // config.n_envs),
                                       log_path=str(out / "eval"), deterministic=True, verbose=0,
-                                      callback_on_new_best=saver(out / "best" / "best_model")))
+                                      callback_on_new_best=saver(out / "best" / "best_model"),
+                                      callback_after_eval=after_eval))
     if config.checkpoint_freq:
         callbacks.append(saver(out / "checkpoints" / "model", every=config.checkpoint_freq))
     start = time.perf_counter()
-    model.learn(total_timesteps=config.timesteps, callback=CallbackList(callbacks), progress_bar=False)
+    model.learn(total_timesteps=config.timesteps - model.num_timesteps, callback=CallbackList(callbacks),
+                progress_bar=False, reset_num_timesteps=resume is None)
     wall = time.perf_counter() - start
     record = {"command": command, "git_commit": git_commit(), "wall_time_s": wall,
               "timesteps": int(model.num_timesteps),
@@ -93,6 +105,8 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
               "vec_env": config.vec_env, "n_envs": config.n_envs,
               "log_formats": [f for f in formats if f != "stdout"],
               "final_eval_success_rate": _last_eval_success(out)}
+    if resume is not None:
+        record["resumed_from"] = str(resume)
     if "tensorboard" not in formats:
         record["note"] = "tensorboard is not installed: CSV logs only (logs/progress.csv)"
     zip_path = save_policy(out / "model", model, venv, config, {"training": record})
@@ -127,6 +141,10 @@ def policy_saver(config: TrainConfig, venv):
         def __init__(self, stem: Path, every: int = 0):
             super().__init__()
             self.stem, self.every, self._next = Path(stem), every, every
+
+        def _on_training_start(self) -> None:
+            if self.every:  # the next multiple of every (a resumed run starts past 0)
+                self._next = (self.model.num_timesteps // self.every + 1) * self.every
 
         def _on_step(self) -> bool:
             if self.every == 0:
