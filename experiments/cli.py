@@ -229,6 +229,7 @@ EPILOG = """what each command writes (DIR is its --out):
   sweep      the same files for a grid of starts and methods, envelope.json, envelope.md and
              figures/envelope_*.png (success maps over y and yaw, success vs distance, error maps)
   train      DIR/model.zip, model.json, train.json, logs/, eval/, best/, checkpoints/
+             (--tune: DIR/tune_trials.csv, best_policy.zip/.json, tune.json, tune/)
   bench      DIR/bench.json (--sweep: DIR/bench_sweep.json, local pool vs Ray)
   report     DIR/report.html and DIR/report.md, rebuilt from the folder's results
   demo       DIR/demo.png, demo.gif, demo.json

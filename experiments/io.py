@@ -12,7 +12,7 @@ from pathlib import Path
 from dock_env.atomic_files import write_atomic
 
 PACKAGES = ("cartdock", "gymnasium", "pymunk", "numpy", "opencv-python-headless", "scikit-learn", "scipy",
-            "statsmodels", "filterpy", "stable-baselines3", "torch", "matplotlib", "rosbags")
+            "statsmodels", "filterpy", "stable-baselines3", "torch", "matplotlib", "rosbags", "ray")
 
 
 def write_json(path: str | os.PathLike, obj) -> Path:
@@ -95,6 +95,10 @@ OUTPUTS = (
     (REALISM_CSV, "cartdock realism: success and stop errors per profile, localizer, controller, de-skew"),
     ("envelope.json", "cartdock sweep: the docking envelope per method (rates, Wilson intervals, region)"),
     ("envelope.md", "cartdock sweep: the same table in Markdown"),
+    ("tune.json", "cartdock train --tune: the search space, base config, metric, best trial, wall time"),
+    ("tune_trials.csv", "cartdock train --tune: one row per trial: its values, last metrics, rank"),
+    ("best_policy.*", "cartdock train --tune: the best trial's policy (zip, JSON, VecNormalize pickle)"),
+    ("tune", "cartdock train --tune: Ray Tune's experiment (trial results, checkpoints; what a re-run restores)"),
 )
 
 

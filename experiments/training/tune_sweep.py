@@ -109,13 +109,13 @@ def run_tune(out: str | Path, base: TrainConfig, space: SearchSpace, jobs: int =
             tuner = tune.Tuner(
                 trainable, param_space=space.param_space(),
                 tune_config=tune.TuneConfig(metric=metric, mode="max", num_samples=space.samples,
-                                            max_concurrent_trials=jobs),
+                                            max_concurrent_trials=jobs, reuse_actors=True),
                 run_config=tune.RunConfig(name=EXPERIMENT, storage_path=str(out), verbose=1))
         results = tuner.fit()
     wall = time.perf_counter() - start
-    ended = results.num_terminated + results.num_errors
-    if ended < len(results):
-        raise StudyInterrupted(ended, len(results), out)
+    ended, total = _ended_trials(tune, experiment)
+    if ended < total:
+        raise StudyInterrupted(ended, total, out)
     table = trial_table(results, space, metric)
     write_atomic(out / TRIALS_TABLE, table.to_csv(index=False))
     record = {**request, "status": "done", "trials": len(table), "finished": int(results.num_terminated),
@@ -131,6 +131,13 @@ def run_tune(out: str | Path, base: TrainConfig, space: SearchSpace, jobs: int =
                           **{k: _plain(best[k]) for k in (*space.names, "timesteps", *METRICS)}}
     write_json(out / TUNE_JSON, manifest(**record))
     return record
+
+
+def _ended_trials(tune, experiment: Path) -> tuple[int, int]:
+    """(trials terminated or errored, trials) in the experiment state Tune saved on leaving ``fit``
+    (the ResultGrid's own trials are all marked terminated once an interrupted run cleans up)."""
+    trials = tune.ExperimentAnalysis(str(experiment)).trials
+    return sum(t.status in ("TERMINATED", "ERROR") for t in trials), len(trials)
 
 
 def _rank_by(metric: str) -> tuple[str, ...]:
