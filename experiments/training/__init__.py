@@ -1,6 +1,8 @@
 """Train a stable-baselines3 docking policy on CartDock (``cartdock train``), one module per job:
 `config` (TrainConfig), `curriculum` (CurriculumEnv), `build` (envs, model, callbacks), `run`
-(train, save_policy), `throughput` and `cli`.
+(train, save_policy), `throughput` and `cli`; ``cartdock train --tune`` (Ray Tune sweeps): `tune_space`
+(the search space file), `tune_trial` (one trial, reporting to Tune), `tune_sweep` (the Tuner,
+restore, the best policy and the trial table) and `tune_cli`.
 
     cartdock train --algo ppo --timesteps 1000000 --out results/train/ppo [--export controllers/policies/ppo_cartdock]
 
