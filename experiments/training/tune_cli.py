@@ -16,9 +16,9 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
 
     group = parser.add_argument_group(
         "training sweeps (Ray Tune; pip install -e '.[ray]')",
-        "--tune trains one policy per trial of the search space, the other options giving every trial's "
-        "base config; DIR gets tune_trials.csv, best_policy.zip/.json, tune.json and tune/ (Tune's "
-        "experiment; re-running the same command resumes it)")
+        "--tune trains one policy per trial of the search space, the options above giving every\n"
+        "trial's base config; DIR gets tune_trials.csv, best_policy.zip/.json, tune.json and tune/\n"
+        "(Tune's experiment: re-running the same command resumes it)")
     group.add_argument("--tune", action="store_true", help="run a Ray Tune sweep over --space instead of one training")
     group.add_argument("--space", default=None, metavar="FILE",
                        help="search space, JSON or YAML: TrainConfig fields -> a value, a list (grid) or "

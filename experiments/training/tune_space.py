@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
 from experiments.io import read_mapping_file
 from experiments.training.config import TrainConfig
@@ -58,7 +59,7 @@ class SearchSpace:
     """A parsed, checked space: ``entries`` maps a field to ("constant" | "grid" | a distribution,
     its argument) and ``samples`` is Tune's num_samples."""
 
-    entries: tuple[tuple[str, str, object], ...]
+    entries: tuple[tuple[str, str, Any], ...]
     samples: int = 1
 
     @property
@@ -90,7 +91,8 @@ def trial_config(base: TrainConfig, values: dict) -> TrainConfig:
     if unknown:
         raise ValueError(f"unknown or fixed search-space key(s) {unknown}; valid: {', '.join(TUNABLE_FIELDS)}, "
                          f"{SAMPLES_KEY}")
-    return replace(base, **{k: tuple(v) if k in LIST_FIELDS else v for k, v in values.items()})
+    changes: dict[str, Any] = {k: tuple(v) if k in LIST_FIELDS else v for k, v in values.items()}
+    return replace(base, **changes)
 
 
 def _check_value(base: TrainConfig, name: str, value, what: str) -> None:
@@ -103,7 +105,7 @@ def _check_value(base: TrainConfig, name: str, value, what: str) -> None:
         raise ValueError(f"search-space key {name!r}: {what} {value!r} is refused: {error}") from None
 
 
-def _entry(base: TrainConfig, name: str, value) -> tuple[str, str, object]:
+def _entry(base: TrainConfig, name: str, value) -> tuple[str, str, Any]:
     is_list = name in LIST_FIELDS
     if isinstance(value, dict):
         if len(value) != 1 or next(iter(value)) not in DISTRIBUTIONS:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import tempfile
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ def tune_reporter(config: TrainConfig):
 
     class TuneReport(BaseCallback):
         def _on_step(self) -> bool:
-            evaluation = self.parent
+            evaluation: Any = self.parent  # the EvalCallback that ran the evaluation
             successes = evaluation.evaluations_successes[-1] if evaluation.evaluations_successes else []
             metrics = {"timesteps": int(self.num_timesteps),
                        "eval_success_rate": float(np.mean(successes)) if successes else float("nan"),
