@@ -153,7 +153,8 @@ def test_trials_report_every_evaluation_and_the_table_holds_their_last(sweep):
     out, _, _, _, _ = sweep
     table = pd.read_csv(out / "tune_trials.csv")
     assert len(table) == 2 and set(table["status"]) == {"finished"} and sorted(table["rank"]) == [1, 2]
-    short = table[table["timesteps"] == SHORT].iloc[0]
+    short = table[table["timesteps"] == SHORT].iloc[0]  # the trial's config value
+    assert sorted(table["eval_timesteps"]) == [SHORT, LONG]  # its last evaluation's count
     reports = _results(next((out / "tune").glob(f"run_trial_*timesteps={SHORT}*")))
     assert [r["timesteps"] for r in reports] == [BASE.eval_freq]  # SHORT / eval_freq evaluations
     last = reports[-1]

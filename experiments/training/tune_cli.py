@@ -64,7 +64,7 @@ def main_tune(args: argparse.Namespace, base: TrainConfig) -> int:
     if best:
         values = ", ".join(f"{k}={best[k]}" for k in space.names)
         print(f"best: {best['trial_id']} ({values}): {metric} {best[metric]:.3f} at "
-              f"{best['timesteps']} steps")
+              f"{best['eval_timesteps']} steps")
         print(f"wrote {args.out}/best_policy.zip, best_policy.json, {TRIALS_TABLE}, tune.json, tune/")
     else:
         print(f"no trial finished; wrote {args.out}/{TRIALS_TABLE}, tune.json, tune/")

@@ -10,8 +10,9 @@ One Tune trial is one `train` of one `TrainConfig`: the ``cartdock train`` optio
 
 Ranking: the trials that finished, by their last evaluation's ``--metric`` (eval_success_rate by
 default, the share of the ``eval_episodes`` that docked), ties broken by the other of
-eval_success_rate / eval_mean_reward; the last evaluation, not the best one, so the winner is not
-the luckiest of many noisy evaluations. The policy written is the one that evaluation measured.
+eval_success_rate / eval_mean_reward, then by trial id (the first wins, in a run and in its restore
+alike); the last evaluation, not the best one, so the winner is not the luckiest of many noisy
+evaluations. The policy written is the one that evaluation measured.
 
 Files in DIR (`experiments.io.OUTPUTS`):
 
@@ -50,6 +51,7 @@ from experiments.training.tune_trial import METRICS, POLICY_STEM, run_trial
 
 EXPERIMENT = "tune"  # Ray Tune's experiment folder in DIR
 TUNE_JSON, TRIALS_TABLE, BEST_STEM = "tune.json", "tune_trials.csv", "best_policy"
+EVAL_TIMESTEPS = "eval_timesteps"  # the table's name of a trial's timestep count at its last evaluation
 RANK_METRICS = ("eval_success_rate", "eval_mean_reward")  # --metric choices; the other breaks ties
 TUNE_HINT = "cartdock train --tune needs Ray Tune, which is not installed: pip install -e '.[ray]'"
 
@@ -128,7 +130,7 @@ def run_tune(out: str | Path, base: TrainConfig, space: SearchSpace, jobs: int =
                                         "trials": len(table), "finished": len(finished), "space": space.record(),
                                         "experiment": str(experiment)})
         record["best"] = {"trial_id": best["trial_id"], "policy": str(out / f"{BEST_STEM}.zip"),
-                          **{k: _plain(best[k]) for k in (*space.names, "timesteps", *METRICS)}}
+                          **{k: _plain(best[k]) for k in (*space.names, EVAL_TIMESTEPS, *METRICS)}}
     write_json(out / TUNE_JSON, manifest(**record))
     return record
 
@@ -159,18 +161,19 @@ def _cell(value):
 
 
 def trial_table(results, space: SearchSpace, metric: str) -> pd.DataFrame:
-    """One row per trial: id, status, the space's values, the last reported metrics, the number of
-    reports, training time, rank (1 = best; empty for a trial that did not finish) and error."""
+    """One row per trial: id, status, the space's values, the last reported metrics (``eval_timesteps``:
+    the timestep count they were measured at), the number of reports, training time, rank (1 = best;
+    empty for a trial that did not finish) and error."""
     rows = []
     for result in results:
         last = result.metrics or {}
         rows.append({"trial_id": _trial_id(result), "status": "error" if result.error else "finished",
                      **{name: _cell(result.config.get(name)) for name in space.names},
-                     "timesteps": last.get("timesteps"), **{m: last.get(m) for m in METRICS},
+                     EVAL_TIMESTEPS: last.get("timesteps"), **{m: last.get(m) for m in METRICS},
                      "reports": last.get("training_iteration", 0), "train_time_s": last.get("time_total_s"),
                      "checkpoint": result.checkpoint.path if result.checkpoint else None,
                      "error": str(result.error).splitlines()[0] if result.error else None})
-    table = pd.DataFrame(rows)
+    table = pd.DataFrame(rows).sort_values("trial_id", kind="stable", ignore_index=True)  # ties: first trial wins
     ranked = table[(table["status"] == "finished") & table["checkpoint"].notna()]
     order = ranked.sort_values(list(_rank_by(metric)), ascending=False, kind="stable").index
     table["rank"] = pd.Series(range(1, len(order) + 1), index=order, dtype="Int64")
