@@ -12,11 +12,38 @@ from pathlib import Path
 from dock_env.atomic_files import write_atomic
 
 PACKAGES = ("cartdock", "gymnasium", "pymunk", "numpy", "opencv-python-headless", "scikit-learn", "scipy",
-            "statsmodels", "filterpy", "stable-baselines3", "torch", "matplotlib", "rosbags")
+            "statsmodels", "filterpy", "stable-baselines3", "torch", "matplotlib", "rosbags", "ray")
 
 
 def write_json(path: str | os.PathLike, obj) -> Path:
     return write_atomic(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def read_mapping_file(path: str | os.PathLike, what: str = "grid") -> dict:
+    """The mapping in a ``.json`` file, or a ``.yaml``/``.yml`` one (needs PyYAML); ValueError naming
+    the file for another suffix, a parse error or a top level that is not a mapping."""
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix in (".yaml", ".yml"):
+        try:
+            import yaml
+        except ImportError:
+            raise ValueError(f"{path}: YAML {what}s need PyYAML (pip install pyyaml), or give the {what} as JSON") \
+                from None
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise ValueError(f"{path} is not valid YAML: {error}") from None
+    elif path.suffix == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path} is not valid JSON: {error}") from None
+    else:
+        raise ValueError(f"{path}: a {what} file ends in .json, .yaml or .yml")
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a {what} file holds a mapping of keys to values, got {type(data).__name__}")
+    return data
 
 
 def git_commit() -> str:
@@ -68,6 +95,10 @@ OUTPUTS = (
     (REALISM_CSV, "cartdock realism: success and stop errors per profile, localizer, controller, de-skew"),
     ("envelope.json", "cartdock sweep: the docking envelope per method (rates, Wilson intervals, region)"),
     ("envelope.md", "cartdock sweep: the same table in Markdown"),
+    ("tune.json", "cartdock train --tune: the search space, base config, metric, best trial, wall time"),
+    ("tune_trials.csv", "cartdock train --tune: one row per trial: its values, last metrics, rank"),
+    ("best_policy.*", "cartdock train --tune: the best trial's policy (zip, JSON, VecNormalize pickle)"),
+    ("tune", "cartdock train --tune: Ray Tune's experiment (trial results, checkpoints; what a re-run restores)"),
 )
 
 
