@@ -4,7 +4,18 @@
     localizers.register("mine", factory)      # factory(cart, **params) -> object with estimate(points)
 
 "gr_faithful" is GR exactly as the paper describes it (``refine=False``); "gr" adds the
-refinement stage. Keyword parameters are the fields of the localizer's parameter dataclass
+refinement stage. ``GR_READINGS`` names the other readings of the paper's ambiguous GR steps
+(README, "Auditing the paper's GR"), each ``gr_faithful`` with one `GRParams` field changed:
+
+| name | GRParams |
+|---|---|
+| ``gr_faithful_longer`` | ``descriptor_points="longer"`` |
+| ``gr_faithful_completed`` | ``length_filter="completed"`` |
+| ``gr_faithful_start`` | ``complete_anchor="start"`` |
+| ``gr_faithful_range`` | ``primary_frame="range"`` |
+| ``gr_faithful_perpendicular`` | ``secondary_shift="perpendicular"`` |
+| ``gr_faithful_similarity`` | ``transform="similarity"`` |
+ Keyword parameters are the fields of the localizer's parameter dataclass
 (`GRParams`, `CLParams`); an unknown name or keyword, or an invalid value, raises ValueError
 naming it. This module is the ``cartdock.localizers`` entry point of the distribution, so the
 env finds these names without importing this package itself.
@@ -35,6 +46,16 @@ def _factory(cls, params_cls, name: str, **defaults):
 register_localizer("gr", _factory(GRLocalizer, GRParams, "gr"), replace=True)
 register_localizer("gr_faithful", _factory(GRLocalizer, GRParams, "gr_faithful", refine=False), replace=True)
 register_localizer("cl", _factory(CLLocalizer, CLParams, "cl"), replace=True)
+
+#: The other readings of the paper's GR: localizer name -> the GRParams it changes from gr_faithful's.
+GR_READINGS = {"gr_faithful_longer": {"descriptor_points": "longer"},
+               "gr_faithful_completed": {"length_filter": "completed"},
+               "gr_faithful_start": {"complete_anchor": "start"},
+               "gr_faithful_range": {"primary_frame": "range"},
+               "gr_faithful_perpendicular": {"secondary_shift": "perpendicular"},
+               "gr_faithful_similarity": {"transform": "similarity"}}
+for _name, _reading in GR_READINGS.items():
+    register_localizer(_name, _factory(GRLocalizer, GRParams, _name, refine=False, **_reading), replace=True)
 
 make = make_localizer
 register = register_localizer

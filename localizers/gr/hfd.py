@@ -27,6 +27,18 @@ All quantities are in pixels of one `PixelGrid`; a line is a (2, 2) array (start
   measure; along the rails is what makes the primary frame "better represent the end of the rail".
   An antiparallel pair has no mean direction; its first line is then the primary one.
   Key points, per pair: (start_L, end_L, start_R, end_R).
+
+Readings (`HFDConfig` fields; the first value of each is the default, the reading above). Where
+the paper's words admit more than one reading, each is a choice here, so that its effect can be
+measured (README, "Auditing the paper's GR"):
+
+| field | values | the choice |
+|---|---|---|
+| ``descriptor_points`` | ``shorter``, ``longer`` | d_start, d_end at the shorter line's endpoints, measured to the longer line; or at the longer line's endpoints, measured to the shorter line |
+| ``length_filter`` | ``detected``, ``completed`` | h_min <= length <= h_max on the detected lines; or on the completed ones (always l, so the test never removes a pair) |
+| ``complete_anchor`` | ``end``, ``start`` | the frames sit at the lines' far (back) ends and the lines grow backward to l; or at their near (mouth) ends, the primary frame being the nearer one, and the lines grow forward to l |
+| ``primary_frame`` | ``along``, ``range`` | "farther" (or, with ``start``, "nearer") measured along the pair's mean direction; or as the distance from the robot |
+| ``secondary_shift`` | ``along_line``, ``perpendicular`` | the secondary anchor slides along its own line to x = 0 in the primary frame; or moves to the foot of the perpendicular from the primary anchor onto its line |
 """
 
 from __future__ import annotations
@@ -54,6 +66,17 @@ class HFDConfig:
     theta_step: float
     max_lines: int
     same_direction: bool = False  # keep only pairs whose lines point the same way (beyond the paper)
+    descriptor_points: str = "shorter"  # readings: see the module docstring's table
+    length_filter: str = "detected"
+    complete_anchor: str = "end"
+    primary_frame: str = "along"
+    secondary_shift: str = "along_line"
+
+
+#: The readings of the ambiguous HFD steps: HFDConfig field -> its values, the default first.
+READINGS = {"descriptor_points": ("shorter", "longer"), "length_filter": ("detected", "completed"),
+            "complete_anchor": ("end", "start"), "primary_frame": ("along", "range"),
+            "secondary_shift": ("along_line", "perpendicular")}
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,18 +134,20 @@ def _left_normal(a: np.ndarray) -> np.ndarray:
     return np.stack([-a[..., 1], a[..., 0]], axis=-1)
 
 
-def pair_descriptors(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pair_descriptors(lines: np.ndarray, points: str = "shorter") -> tuple[np.ndarray, np.ndarray]:
     """All pairs (longer, shorter) of (K, 2, 2) lines and their (P, 3) descriptors
-    (d_start, d_end, theta_diff)."""
+    (d_start, d_end, theta_diff); ``points`` is the line whose endpoints the distances are taken at
+    (``descriptor_points``: "shorter", measured to the longer line, or "longer", to the shorter)."""
     i, j = index_pairs(len(lines))
     lengths = _length(lines[:, 1] - lines[:, 0])
     units = _unit(lines[:, 1] - lines[:, 0])
     swap = lengths[j] > lengths[i]
     i, j = np.where(swap, j, i), np.where(swap, i, j)
     a, b = units[i], units[j]
-    n = _left_normal(a)
-    d_start = np.abs(np.einsum("pk,pk->p", n, lines[j, 0] - lines[i, 0]))
-    d_end = np.abs(np.einsum("pk,pk->p", n, lines[j, 1] - lines[i, 0]))
+    base, at = (i, j) if points == "shorter" else (j, i)
+    n = _left_normal(units[base])
+    d_start = np.abs(np.einsum("pk,pk->p", n, lines[at, 0] - lines[base, 0]))
+    d_end = np.abs(np.einsum("pk,pk->p", n, lines[at, 1] - lines[base, 0]))
     theta = np.arccos(np.clip(np.abs(np.einsum("pk,pk->p", a, b)), 0.0, 1.0))
     return np.stack([i, j], axis=1), np.stack([d_start, d_end, theta], axis=1)
 
@@ -130,7 +155,10 @@ def pair_descriptors(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def geometric_filter(lines: np.ndarray, pairs: np.ndarray, descriptors: np.ndarray, cfg: HFDConfig) -> np.ndarray:
     """Mask of the pairs whose descriptors and detected lengths fit a cart's rails (and, with
     ``same_direction``, whose lines point the same way)."""
-    lengths = _length(lines[:, 1] - lines[:, 0])[pairs]
+    if cfg.length_filter == "detected":
+        lengths = _length(lines[:, 1] - lines[:, 0])[pairs]
+    else:  # the completed lines, every one l long
+        lengths = np.full(pairs.shape, cfg.rail_length)
     d = descriptors[:, :2]
     kept = (np.all((d >= cfg.w_min) & (d <= cfg.w_max), axis=1) & (descriptors[:, 2] <= cfg.theta_max)
             & np.all((lengths >= cfg.h_min) & (lengths <= cfg.h_max), axis=1))
@@ -141,8 +169,11 @@ def geometric_filter(lines: np.ndarray, pairs: np.ndarray, descriptors: np.ndarr
 
 
 @numba.njit(cache=True, nogil=True)
-def _complete(lines, pairs, rail_length):
-    """complete_rails' arithmetic, one pair at a time (each expression as numpy evaluates it)."""
+def _complete(lines, pairs, rail_length, anchor, by_range, perpendicular, viewpoint):
+    """complete_rails' arithmetic, one pair at a time (each expression as numpy evaluates it).
+    ``anchor`` 1: frames at the end points, 0: at the start points (the nearer is primary);
+    ``by_range``: farther/nearer as the distance from ``viewpoint``; ``perpendicular``: the
+    secondary anchor moves to the foot of the perpendicular from the primary anchor."""
     keys = np.empty((len(pairs), 4, 2))
     sides = np.empty((len(pairs), 2), dtype=np.int64)
     dirs = np.empty((2, 2))
@@ -161,42 +192,58 @@ def _complete(lines, pairs, rail_length):
             dx, dy = lines[line, 1, 0] - lines[line, 0, 0], lines[line, 1, 1] - lines[line, 0, 1]
             length = np.sqrt(dx**2 + dy**2)
             dirs[k, 0], dirs[k, 1] = dx / length, dy / length
-            ends[k, 0], ends[k, 1] = lines[line, 1, 0], lines[line, 1, 1]
-        sx, sy = dirs[0, 0] + dirs[1, 0], dirs[0, 1] + dirs[1, 1]
-        norm = np.sqrt(sx**2 + sy**2)
-        # an antiparallel pair (the paper's filter lets it through) has no mean direction: the first line is primary
-        mx, my = (sx / norm, sy / norm) if norm > 0 else (0.0, 0.0)
-        primary = 1 if mx * ends[1, 0] + my * ends[1, 1] > mx * ends[0, 0] + my * ends[0, 1] else 0
+            ends[k, 0], ends[k, 1] = lines[line, anchor, 0], lines[line, anchor, 1]
+        if by_range:
+            far = [np.sqrt((ends[k, 0] - viewpoint[0]) ** 2 + (ends[k, 1] - viewpoint[1]) ** 2) for k in range(2)]
+        else:
+            sx, sy = dirs[0, 0] + dirs[1, 0], dirs[0, 1] + dirs[1, 1]
+            norm = np.sqrt(sx**2 + sy**2)
+            # an antiparallel pair (the paper's filter lets it through) has no mean direction: the first line is primary
+            mx, my = (sx / norm, sy / norm) if norm > 0 else (0.0, 0.0)
+            far = [mx * ends[k, 0] + my * ends[k, 1] for k in range(2)]
+        primary = 1 if (far[1] > far[0] if anchor == 1 else far[1] < far[0]) else 0
         other = 1 - primary
-        shift = ((dirs[primary, 0] * (ends[primary, 0] - ends[other, 0])
-                  + dirs[primary, 1] * (ends[primary, 1] - ends[other, 1]))
-                 / (dirs[primary, 0] * dirs[other, 0] + dirs[primary, 1] * dirs[other, 1]))
+        shift = (dirs[primary, 0] * (ends[primary, 0] - ends[other, 0])
+                 + dirs[primary, 1] * (ends[primary, 1] - ends[other, 1]))
+        if perpendicular:
+            shift = (dirs[other, 0] * (ends[primary, 0] - ends[other, 0])
+                     + dirs[other, 1] * (ends[primary, 1] - ends[other, 1]))
+        else:
+            shift = shift / (dirs[primary, 0] * dirs[other, 0] + dirs[primary, 1] * dirs[other, 1])
         ends[other, 0] = ends[other, 0] + shift * dirs[other, 0]
         ends[other, 1] = ends[other, 1] + shift * dirs[other, 1]
+        grow = -rail_length if anchor == 1 else rail_length
         for k in range(2):
-            keys[p, 2 * k, 0] = ends[k, 0] - rail_length * dirs[k, 0]
-            keys[p, 2 * k, 1] = ends[k, 1] - rail_length * dirs[k, 1]
-            keys[p, 2 * k + 1, 0], keys[p, 2 * k + 1, 1] = ends[k, 0], ends[k, 1]
+            keys[p, 2 * k + 1 - anchor, 0] = ends[k, 0] + grow * dirs[k, 0]
+            keys[p, 2 * k + 1 - anchor, 1] = ends[k, 1] + grow * dirs[k, 1]
+            keys[p, 2 * k + anchor, 0], keys[p, 2 * k + anchor, 1] = ends[k, 0], ends[k, 1]
     return keys, sides
 
 
-def complete_rails(lines: np.ndarray, pairs: np.ndarray, rail_length: float) -> tuple[np.ndarray, np.ndarray]:
+def complete_rails(lines: np.ndarray, pairs: np.ndarray, rail_length: float, anchor: str = "end",
+                   primary_frame: str = "along", secondary_shift: str = "along_line",
+                   viewpoint=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """Completed key points (P, 4, 2) = (start_L, end_L, start_R, end_R) and (P, 2) (left, right) indices.
 
     With unit directions a_p (primary) and a_s (secondary) and end points e_p, e_s, the secondary
     end moves to e_s + s a_s with s = a_p . (e_p - e_s) / (a_p . a_s), which puts it at x = 0 in
-    the primary frame; each start is then end - l a.
+    the primary frame (``secondary_shift="perpendicular"``: s = a_s . (e_p - e_s), the foot of the
+    perpendicular from e_p); each start is then end - l a. With ``anchor="start"`` the same holds
+    for the start points (the nearer is primary) and each end is start + l a. ``primary_frame="range"``
+    measures farther/nearer as the distance from ``viewpoint`` instead of along the mean direction.
     """
     if len(pairs) == 0:
         return np.zeros((0, 4, 2)), np.zeros((0, 2), dtype=int)
     return _complete(np.ascontiguousarray(lines, dtype=float), np.ascontiguousarray(pairs, dtype=np.int64),
-                     float(rail_length))
+                     float(rail_length), 1 if anchor == "end" else 0, primary_frame == "range",
+                     secondary_shift == "perpendicular", np.asarray(viewpoint, dtype=float).reshape(2))
 
 
 def hfd(image: np.ndarray, viewpoint: np.ndarray, cfg: HFDConfig) -> HFDResult:
     """Hough lines, descriptor combinations, geometric filter and completed rails of one image."""
     lines = orient_lines(detect_lines(image, cfg), viewpoint)
-    pairs, descriptors = pair_descriptors(lines)
+    pairs, descriptors = pair_descriptors(lines, cfg.descriptor_points)
     kept = geometric_filter(lines, pairs, descriptors, cfg)
-    keys, sides = complete_rails(lines, pairs[kept], cfg.rail_length)
+    keys, sides = complete_rails(lines, pairs[kept], cfg.rail_length, cfg.complete_anchor, cfg.primary_frame,
+                                 cfg.secondary_shift, viewpoint)
     return HFDResult(lines, pairs, descriptors, kept, keys, sides)

@@ -31,12 +31,13 @@ from localizers.gr.candidates import (
     template_inliers,
 )
 from localizers.gr.estimation import pixel_to_metric, ransac_rigid
-from localizers.gr.hfd import HFDConfig, HFDResult, hfd
+from localizers.gr.hfd import READINGS, HFDConfig, HFDResult, hfd
 from localizers.gr.matcher import match_descriptors, matched_keypoints
 from localizers.gr.pcpp import PixelGrid, reference_polylines, render, sample_polylines
 from localizers.gr.refine import RefineConfig, refine
 
 _PAD = 4  # pixels of margin around the points in every image
+TRANSFORMS = ("rigid", "similarity")  # GRParams.transform: the Cart Estimation readings, the default first
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,13 @@ class GRParams:
     leg_min_length: float = 0.4  # with a prior: shortest leg-face segment, fraction of leg_length (assumed)
     leg_gap: float = 0.04  # with a prior: m, largest gap inside a leg-face segment (assumed)
     leg_votes: int = 6  # with a prior: Hough accumulator threshold of the leg-face pass (assumed)
+    # readings of the paper's ambiguous steps (`localizers.gr.hfd.READINGS`, `TRANSFORMS`); defaults: ours
+    descriptor_points: str = "shorter"  # HFD: whose endpoints d_start, d_end are taken at
+    length_filter: str = "detected"  # Geometric Filter: h_min/h_max on the detected or the completed lines
+    complete_anchor: str = "end"  # Complete Rails: frames at the lines' far ends, or at their near ends
+    primary_frame: str = "along"  # Complete Rails: "farther" along the rails, or by distance from the robot
+    secondary_shift: str = "along_line"  # Complete Rails: how the secondary frame is moved to x = 0
+    transform: str = "rigid"  # Cart Estimation: RANSAC rigid fit, or similarity (estimateAffinePartial2D)
 
     def __post_init__(self) -> None:
         frac = ("a fraction of rail_length in (0, 2]", lambda v: positive(v) and v <= 2)
@@ -92,6 +100,9 @@ class GRParams:
             "leg_min_length": ("a fraction of leg_length in (0, 1]", lambda v: positive(v) and v <= 1),
             "leg_gap": ("> 0", positive), "leg_votes": ("an int >= 1", positive_int),
         })
+        for name, choices in {**READINGS, "transform": TRANSFORMS}.items():
+            if getattr(self, name) not in choices:
+                raise ValueError(f"GRParams.{name} must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
         if self.h_max <= self.h_min:
             raise ValueError(f"GRParams.h_max must be > h_min ({self.h_min}), got {self.h_max!r}")
 
@@ -103,7 +114,7 @@ def hfd_config(cart: CartSpec, p: GRParams) -> HFDConfig:
                      gap_max=p.gap_max * cart.rail_length * px, w_min=(cart.rail_gap - p.width_tolerance) * px,
                      w_max=(cart.rail_gap + p.width_tolerance) * px, theta_max=p.theta_max,
                      rail_length=cart.rail_length * px, votes=p.votes, theta_step=p.theta_step,
-                     max_lines=p.max_lines)
+                     max_lines=p.max_lines, **{name: getattr(p, name) for name in READINGS})
 
 
 def prior_configs(cart: CartSpec, p: GRParams) -> tuple[HFDConfig, HFDConfig]:
@@ -182,7 +193,8 @@ class GRLocalizer:
         points to ``key_act`` (one pair's four completed key points), or None if too few agree."""
         p = self.params
         key_ref = self.reference.features.keys.reshape(-1, 2)
-        fit = ransac_rigid(key_ref, key_act, p.ransac_threshold / p.resolution, p.max_hypotheses, p.seed)
+        fit = ransac_rigid(key_ref, key_act, p.ransac_threshold / p.resolution, p.max_hypotheses, p.seed,
+                           scale=p.transform == "similarity")
         if fit is None or fit[1].sum() < p.min_inliers:
             return None
         pose = Pose2D.from_matrix(pixel_to_metric(fit[0], self.reference.grid, grid))
