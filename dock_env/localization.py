@@ -18,6 +18,7 @@ distribution, or ``localizers.register(name, factory)`` (the same table) at run 
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, field
 from importlib import import_module, metadata
@@ -27,7 +28,7 @@ import numpy as np
 
 from dock_env.factories import Registry
 from dock_env.geometry import Pose2D, inverse, wrap_angle
-from dock_env.specs import CartSpec
+from dock_env.specs import CartSpec, LidarSpec
 
 ENTRY_POINT_GROUP = "cartdock.localizers"
 
@@ -142,21 +143,33 @@ def localizer_names() -> tuple[str, ...]:
     return LOCALIZERS.names()
 
 
-def make_localizer(name: str, cart: CartSpec | None = None, **params):
-    """A fresh localizer ``name`` for ``cart``; unknown names raise ValueError listing the valid ones."""
+def takes_lidar(name: str) -> bool:
+    """Whether the factory of localizer ``name`` declares a ``lidar`` keyword (it derives parameters
+    from the sensor's `LidarSpec`)."""
+    return "lidar" in inspect.signature(LOCALIZERS.factory(name)).parameters
+
+
+def make_localizer(name: str, cart: CartSpec | None = None, lidar: LidarSpec | None = None, **params):
+    """A fresh localizer ``name`` for ``cart`` (and, if its factory takes one, ``lidar``); unknown
+    names raise ValueError listing the valid ones, a lidar for a factory without one ValueError too."""
     factory = LOCALIZERS.factory(name)
     if cart is not None and not isinstance(cart, CartSpec):
         raise ValueError(f"cart must be a CartSpec, got {type(cart).__name__}")
+    if lidar is not None:
+        if not takes_lidar(name):
+            raise ValueError(f"localizer {name!r} takes no lidar (its factory has no lidar keyword)")
+        params["lidar"] = lidar
     return factory(cart or CartSpec(), **params)
 
 
-def resolve_localizer(localizer, cart: CartSpec):
-    """The env's ``localizer`` argument as an object (or None): a registered name, an object with
-    ``estimate(points)`` (or the oracle's ``estimate_from_truth``), or None."""
+def resolve_localizer(localizer, cart: CartSpec, lidar: LidarSpec | None = None):
+    """The env's ``localizer`` argument as an object (or None): a registered name (made for ``cart``
+    and, if its factory takes one, the env's ``lidar``), an object with ``estimate(points)`` (or the
+    oracle's ``estimate_from_truth``), or None."""
     if localizer is None or isinstance(localizer, OracleLocalizer):
         return localizer
     if isinstance(localizer, str):
-        return make_localizer(localizer, cart)
+        return make_localizer(localizer, cart, lidar if lidar is not None and takes_lidar(localizer) else None)
     if not hasattr(localizer, "estimate"):
         raise ValueError(f"localizer must be a name ({', '.join(localizer_names())}), an object with "
                          f"estimate(points), or None; got {type(localizer).__name__}")

@@ -129,7 +129,7 @@ class LocalizationStage(gym.Wrapper):
         if not callable(front_end):
             raise ValueError(f"LocalizationStage.front_end must be callable, got {front_end!r}")
         self.front_end = front_end
-        self.localizer = resolve_localizer(localizer, base.cart)
+        self.localizer = resolve_localizer(localizer, base.cart, base.lidar_spec)
         self.latency, self.deskew = float(latency), deskew
         estimate_fn = getattr(self.localizer, "estimate", None)
         self.use_prior = prior and estimate_fn is not None and "prior" in inspect.signature(estimate_fn).parameters
