@@ -25,6 +25,10 @@ before): at reset the navigation prior; after each estimate that estimate with c
 it is carried by the step's odometry, T <- inverse(Delta) T, with its covariance grown by
 ``dt * PRIOR_WALK``^2 per step. Without ``prior=True`` every localizer runs as the paper's.
 
+A localizer given by name is made for the env's cart and, if its factory takes a ``lidar``
+keyword (GR does: `localizers.gr.sensor`), for the env's `LidarSpec`, so its sensor-bound
+parameters follow the lidar the env simulates.
+
 ## Timing (all in sim time; a measured wall-clock time is reported, never used)
 - **Scans.** With an instantaneous lidar (``LidarSpec.scan_period = 0``) every control step has a
   new scan. A rotating lidar completes a scan every ``scan_period``; a control step localizes the

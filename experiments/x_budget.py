@@ -205,3 +205,20 @@ def budget_figure(cart: CartSpec | None = None, robot: RobotSpec | None = None, 
 def write_budget_figure(out_path, seeds: int = 3):
     """Draw `budget_figure` and save it (PNG) at ``out_path``."""
     return save_figure(budget_figure(seeds=seeds), out_path)
+
+
+def main(argv=None) -> None:
+    """``python -m experiments.x_budget [--out PNG] [--seeds N]``: draw the budget figure."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m experiments.x_budget", description=budget_figure.__doc__)
+    parser.add_argument("--out", default="docs/figures/x_budget.png", help="PNG to write (default: %(default)s)")
+    parser.add_argument("--seeds", type=int, default=3, help="noisy scans per distance (default: %(default)s)")
+    args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds must be >= 1, got {args.seeds}")
+    print(write_budget_figure(args.out, seeds=args.seeds))
+
+
+if __name__ == "__main__":
+    main()

@@ -20,8 +20,8 @@ refinement stage. ``GR_READINGS`` names the other readings of the paper's ambigu
 naming it. The GR factories also take ``lidar=LidarSpec`` (the env's localization stage passes its
 own): the parameters that are properties of the sensor (`localizers.gr.sensor`) are then derived
 from it, and an explicit keyword still overrides them. CL takes no lidar: its one sensor-bound
-parameter, the DBSCAN eps, is the paper's 30 cm. This module is the ``cartdock.localizers`` entry point of the distribution, so the
-env finds these names without importing this package itself.
+parameter, the DBSCAN eps, is the paper's 30 cm. This module is the ``cartdock.localizers`` entry
+point of the distribution, so the env finds these names without importing this package itself.
 """
 
 from __future__ import annotations

@@ -38,7 +38,8 @@ def test_closed_form_spacing_matches_the_simulators_points_within_5_percent(lida
 def test_visible_far_end_follows_the_incidence_cut_off_by_hand():
     # a lidar 1 m before the rail centre, 0.2 m from the face: it sees out to 0.2 tan(max_incidence)
     origin = np.array([-1.0, CART.rail_gap / 2 - 0.2])
-    assert visible_far_end(origin, 1.0, CART, math.radians(75)) == pytest.approx(-1.0 + 0.2 * math.tan(math.radians(75)))
+    reach = 0.2 * math.tan(math.radians(75))
+    assert visible_far_end(origin, 1.0, CART, math.radians(75)) == pytest.approx(-1.0 + reach)
     assert visible_far_end(origin, 1.0, CART, math.radians(89.9)) == pytest.approx(CART.rail_length / 2)
     assert math.isnan(visible_far_end(origin, 1.0, CART, math.radians(45)))  # reach 0.2 m ends before the mouth
     outside = np.array([-1.0, CART.rail_gap / 2 + 0.1])  # beyond the left face: it sees the face's back
@@ -56,3 +57,11 @@ def test_budget_of_a_symmetric_approach_is_half_the_far_end_spacing_of_the_cross
     assert budget["faithful"] == pytest.approx(-expected, rel=1e-9)
     assert budget["cl"] == pytest.approx(budget["faithful"])  # both faces alike on the axis
     assert budget["hidden"] == 0.0
+
+
+def test_the_figure_command_refuses_a_bad_seed_count(capsys):
+    from experiments.x_budget import main
+
+    with pytest.raises(SystemExit):
+        main(["--seeds", "0"])
+    assert "--seeds must be >= 1" in capsys.readouterr().err

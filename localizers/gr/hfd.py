@@ -32,13 +32,18 @@ Readings (`HFDConfig` fields; the first value of each is the default, the readin
 the paper's words admit more than one reading, each is a choice here, so that its effect can be
 measured (README, "Auditing the paper's GR"):
 
-| field | values | the choice |
-|---|---|---|
-| ``descriptor_points`` | ``shorter``, ``longer`` | d_start, d_end at the shorter line's endpoints, measured to the longer line; or at the longer line's endpoints, measured to the shorter line |
-| ``length_filter`` | ``detected``, ``completed`` | h_min <= length <= h_max on the detected lines; or on the completed ones (always l, so the test never removes a pair) |
-| ``complete_anchor`` | ``end``, ``start`` | the frames sit at the lines' far (back) ends and the lines grow backward to l; or at their near (mouth) ends, the primary frame being the nearer one, and the lines grow forward to l |
-| ``primary_frame`` | ``along``, ``range`` | "farther" (or, with ``start``, "nearer") measured along the pair's mean direction; or as the distance from the robot |
-| ``secondary_shift`` | ``along_line``, ``perpendicular`` | the secondary anchor slides along its own line to x = 0 in the primary frame; or moves to the foot of the perpendicular from the primary anchor onto its line |
+* ``descriptor_points`` (``shorter``, ``longer``): d_start, d_end at the shorter line's endpoints,
+  measured to the longer line; or at the longer line's endpoints, measured to the shorter line.
+* ``length_filter`` (``detected``, ``completed``): h_min <= length <= h_max on the detected lines;
+  or on the completed ones (always l, so the test never removes a pair).
+* ``complete_anchor`` (``end``, ``start``): the frames sit at the lines' far (back) ends and the
+  lines grow backward to l; or at their near (mouth) ends, the primary frame being the nearer
+  one, and the lines grow forward to l.
+* ``primary_frame`` (``along``, ``range``): "farther" (or, with ``start``, "nearer") measured along
+  the pair's mean direction; or as the distance from the robot.
+* ``secondary_shift`` (``along_line``, ``perpendicular``): the secondary anchor slides along its own
+  line to x = 0 in the primary frame; or moves to the foot of the perpendicular from the primary
+  anchor onto its line.
 """
 
 from __future__ import annotations
