@@ -80,10 +80,25 @@ render_mode=None, cart=CartSpec(), robot=RobotSpec(), lidar=LidarSpec(), task=Ta
 reward=RewardSpec(), scenario_params=None)``. ``localizer`` is a registered name
 (`dock_env.localization.localizer_names()`: "oracle", "gr", "gr_faithful", "cl", ...), an object
 with ``estimate(points)``, or None; it goes to the localization stage, every other argument to
-this class. ``reset(options=...)``: ``start_offset`` = (y m, yaw rad) fixes the start offset,
-``start_distance`` (m, robot centre to the mouth) and ``tolerance_scale`` (multiplies tol_x,
-tol_y, tol_yaw) change the task of that episode only (``env.unwrapped.episode_task``), e.g.
-for training curricula.
+this class. ``scenario_params`` composes the scene (gaps to walls and to neighbour carts,
+neighbours on either side, shifted, turned or of other dimensions, pallets and totes placed by
+the user): the keys are tabled in `dock_env.scenarios`.
+
+``reset(options=...)``, each for that episode only:
+
+| option            | meaning                                                                   |
+|-------------------|---------------------------------------------------------------------------|
+| `start_distance`  | m: the along-axis start, robot centre to the mouth plane (world x of the  |
+|                   | start = mouth_x - start_distance); also scales the navigation prior's     |
+|                   | sigma (``env.unwrapped.episode_task.start_distance``)                     |
+| `start_offset`    | (y m, yaw rad): lateral offset from the rails' centre line and heading    |
+|                   | from the cart axis; unset, the scenario draws one from the seed           |
+| `tolerance_scale` | multiplies tol_x, tol_y, tol_yaw (``episode_task``), e.g. for curricula   |
+| `scenario_params` | a dict updating the env's ``scenario_params`` key by key                  |
+
+Together ``start_distance`` and ``start_offset`` fix the whole start pose (x, y, yaw) of R in
+the world: ``dock_env.scenarios.start_pose``. A start whose footprint overlaps a solid raises
+ValueError.
 
 ## Version history
 * v0: initial release. The localizer moved from ``step`` into the localization stage without
@@ -115,7 +130,7 @@ from dock_env.validation import bounded, validate
 from dock_env.world import DockWorld
 
 OBSERVATION_MODES = ("estimate", "scan", "goal")
-RESET_OPTIONS = ("start_offset", "start_distance", "tolerance_scale")
+RESET_OPTIONS = ("start_offset", "start_distance", "tolerance_scale", "scenario_params")
 _POSITION_BOUND = 20.0
 _AGE_BOUND = 10.0  # s, the largest est_age an observation reports
 
@@ -190,7 +205,7 @@ class CartDockEnv(gym.Env):
         if not isinstance(estimate_age, bool):
             raise ValueError(f"estimate_age must be a bool, got {estimate_age!r}")
         self.estimate_age = estimate_age  # CartDock-v1: the estimate vector carries est_age
-        build_scene(scenario, self.cart, np.random.default_rng(0), self.task.start_distance,
+        build_scene(scenario, self.cart, np.random.default_rng(0), self.task.start_distance, robot=self.robot,
                     **self.scenario_params)  # validate the scenario name and parameters now
         self.lidar = LidarArray(self.lidar_spec, self.robot)
         self.dt = self.task.control_dt
@@ -230,7 +245,8 @@ class CartDockEnv(gym.Env):
             raise ValueError(f"unknown reset options {sorted(unknown)}; valid: {list(RESET_OPTIONS)}")
         self.episode_task = self._episode_task(options)
         self.scene = build_scene(self.scenario, self.cart, self.np_random, self.episode_task.start_distance,
-                                 start_offset=options.get("start_offset"), **self.scenario_params)
+                                 start_offset=options.get("start_offset"), robot=self.robot,
+                                 **self._episode_scenario_params(options))
         self.world = DockWorld(self.scene, self.robot, self.dt / self.task.physics_substeps,
                                history=self.lidar.scan_span)
         self._starts, self._ends = outline_segments(self.scene.solids)
@@ -302,6 +318,13 @@ class CartDockEnv(gym.Env):
         truth = inverse(self.world.pose)
         noise = sigma * rng.standard_normal(3)
         return PosePrior(Pose2D(truth.x + noise[0], truth.y + noise[1], truth.yaw + noise[2]), np.diag(sigma**2))
+
+    def _episode_scenario_params(self, options: dict) -> dict:
+        """The env's ``scenario_params`` updated, key by key, by this episode's reset option of that name."""
+        overrides = options.get("scenario_params") or {}
+        if not isinstance(overrides, dict):
+            raise ValueError(f"reset option scenario_params must be a dict, got {overrides!r}")
+        return {**self.scenario_params, **overrides}
 
     def _episode_task(self, options: dict) -> TaskSpec:
         """The env's task with this episode's ``start_distance`` and ``tolerance_scale`` (validated by TaskSpec)."""

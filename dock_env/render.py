@@ -17,7 +17,7 @@ from dock_env.geometry import IDENTITY, Pose2D, compose
 
 COLOURS = {  # RGB
     "background": (245, 245, 240), "rail": (60, 60, 70), "wall": (150, 120, 90),
-    "pallet": (190, 150, 80), "robot": (40, 110, 200), "points": (220, 30, 30),
+    "pallet": (190, 150, 80), "tote": (90, 150, 170), "robot": (40, 110, 200), "points": (220, 30, 30),
     "estimate": (20, 160, 60), "truth": (20, 20, 20), "stop": (160, 60, 200), "trail": (120, 170, 230),
     "text": (20, 20, 20), "panel": (255, 255, 255),
 }
@@ -25,6 +25,7 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 FONT_SCALE = 0.45
 #: (swatch kind, colour key, text) of each legend row, top to bottom.
 LEGEND = (("box", "rail", "cart rails"), ("box", "wall", "walls"), ("box", "pallet", "pallets"),
+          ("box", "tote", "totes"),
           ("outline", "robot", "robot, heading"), ("line", "trail", "path so far"),
           ("dots", "points", "lidar returns"), ("frame", "stop", "stop frame S"),
           ("frame", "truth", "cart frame C, true"), ("frame", "estimate", "cart frame C, estimated"))

@@ -9,8 +9,37 @@
 | `random` | 0-3 walls, 0-4 L-shaped pallets, maybe a second cart, random gaps and wide starts |
 
 Assumptions (the paper gives no figure): walls are 2.0 m long boards 0.05 m thick whose far end
-lies ``gap`` behind the cart's back; every gap between the cart's envelope (outer tips of the
-legs) and a wall or another cart defaults to 0.10 m ("no more than 100 mm", paper III-1).
+lies ``wall_gap`` behind the backmost cart; every gap between the cart's envelope (outer tips of
+the legs) and a wall or another cart defaults to 0.10 m ("no more than 100 mm", paper III-1).
+
+## Composing a scene: ``scenario_params``
+``gym.make("CartDock-v0", scenario=..., scenario_params={...})`` (or ``build_scene(...,
+**params)``); the reset option ``scenario_params`` updates them, key by key, for one episode.
+Lengths in metres, angles in radians; a bad value raises ValueError naming the key.
+
+| key          | default          | meaning                                                              |
+|--------------|------------------|----------------------------------------------------------------------|
+| `gap`        | 0.10             | the default of ``wall_gap`` and ``cart_gap``                         |
+| `wall_gap`   | ``gap``          | from whatever stands on a wall's side (the target's envelope, or the |
+|              |                  | outermost point of the neighbours there) to the wall's inner face;   |
+|              |                  | the back wall and the walls' far ends are this far behind the        |
+|              |                  | backmost cart                                                         |
+| `cart_gap`   | ``gap``          | between the envelopes of neighbouring carts (a neighbour's default)  |
+| `side`       | "right"          | SW: the wall's side; DC: the neighbour's side (its wall: the other)  |
+| `neighbours` | DC: ``(side,)``; | carts beside the target, in any scenario but `random`: each "left",  |
+|              | else ``()``      | "right" or a dict ``{"side", "gap": cart_gap, "offset": (dx, dy,     |
+|              |                  | dyaw) = 0, "cart": CartSpec = the target's}``; several on one side   |
+|              |                  | stand in a row outward (`place_neighbours` has the formula)          |
+| `objects`    | ``()``           | pallets and totes: dicts ``{"kind": "pallet" or "tote", "pose": (x,  |
+|              |                  | y, yaw), "size": (a, b), "thickness": 0.08 (pallets only)}``, see    |
+|              |                  | `dock_env.composition.PlacedObject`; owners "object0", "object1", ...|
+
+The scenario's walls keep their sides (SW: ``side``; DC: the side opposite ``side``; TW: both and
+the back) and stand ``wall_gap`` beyond the neighbours on their side. A neighbour or object that
+overlaps the target's envelope (`envelope`: mouth to back, ``half_width`` either side of the rails'
+centre line), or any solid that overlaps the robot's start footprint, raises ValueError naming
+the entry. `random` takes ``objects`` only (it draws its own gaps, side and neighbours).
+With the defaults SC, SW, DC and TW are the paper's scenes, exactly.
 
 The robot starts ``start_distance`` (paper: 1.36 m) in front of the mouth, at lateral offset y and
 yaw offset from the cart axis given by ``start_offset = (y, yaw)``, in metres and radians. Without
@@ -31,9 +60,11 @@ import math
 
 import numpy as np
 
-from dock_env.geometry import Pose2D
+from dock_env.clearance import convex_overlap, footprint
+from dock_env.composition import SIDES, Composition, Neighbour, read_composition
+from dock_env.geometry import Pose2D, compose, inverse
 from dock_env.scene import Scene, Solid, cart_solids, l_solid, rectangle
-from dock_env.specs import CartSpec
+from dock_env.specs import CartSpec, RobotSpec
 
 PAPER_SCENARIOS = ("SC", "SW", "DC", "TW")
 SCENARIOS = (*PAPER_SCENARIOS, "random")
@@ -44,37 +75,53 @@ MAX_START_YAW = math.pi / 2  # rad: |yaw| of a start offset stays below it
 
 WALL_THICKNESS = 0.05
 WALL_LENGTH = 2.0
-DEFAULT_GAP = 0.10
 
 
 def _side_sign(side: str) -> float:
-    if side not in ("left", "right"):
-        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
     return 1.0 if side == "left" else -1.0
 
 
-def side_wall(cart: CartSpec, side: str, gap: float, owner: str = "wall") -> Solid:
-    """A wall parallel to the rails, ``gap`` outside the cart envelope, ending ``gap`` behind it."""
+def side_wall(cart: CartSpec, side: str, inner: float, back: float, owner: str = "wall") -> Solid:
+    """A wall parallel to the rails, its inner face ``inner`` beside the rails' centre line, its far
+    end at x = ``back``."""
     sign = _side_sign(side)
     rc = cart.rail_centre
-    back = rc.x + cart.rail_length / 2 + gap
-    inner = cart.half_width + gap
     y0, y1 = sorted((rc.y + sign * inner, rc.y + sign * (inner + WALL_THICKNESS)))
     return rectangle("wall", owner, back - WALL_LENGTH, y0, back, y1)
 
 
-def back_wall(cart: CartSpec, gap: float) -> Solid:
-    """A wall across the back of the cart, as wide as both side walls' outer faces."""
+def back_wall(cart: CartSpec, front: float, left: float, right: float) -> Solid:
+    """A wall across the back, its front face at x = ``front``, reaching the outer faces of side
+    walls whose inner faces are ``left`` and ``right`` beside the rails' centre line."""
     rc = cart.rail_centre
-    x0 = rc.x + cart.rail_length / 2 + gap
-    half = cart.half_width + gap + WALL_THICKNESS
-    return rectangle("wall", "wall_back", x0, rc.y - half, x0 + WALL_THICKNESS, rc.y + half)
+    return rectangle("wall", "wall_back", front, rc.y - (right + WALL_THICKNESS), front + WALL_THICKNESS,
+                     rc.y + (left + WALL_THICKNESS))
 
 
-def neighbour_cart(cart: CartSpec, side: str, gap: float) -> tuple[Solid, Solid]:
-    """A second identical cart beside the target, envelopes ``gap`` apart."""
-    offset = _side_sign(side) * (2 * cart.half_width + gap)
-    return cart_solids(cart, Pose2D(0.0, offset, 0.0), owner="cart2")
+def place_neighbours(cart: CartSpec, neighbours) -> list[tuple[Solid, Solid]]:
+    """The rails of each `Neighbour`, owners "cart2", "cart3", ... in order.
+
+    Neighbour k on side s (sign +1 left, -1 right) with spec n (the target's when None) has its
+    mouth on the target's mouth plane and its rail centre
+
+        y_k = y_rc + s (R_s + w_n + gap_k),    R_s <- R_s + gap_k + 2 w_n,
+
+    with w the half width of an envelope and R_s, the reach of side s, starting at the target's
+    w: neighbours on one side stand in a row outward. Then its ``offset`` (dx, dy, dyaw) moves
+    it: its rail centre by (dx, dy), its heading by dyaw about that centre (the others stay put).
+    """
+    reach = {"left": cart.half_width, "right": cart.half_width}
+    placed = []
+    for k, neighbour in enumerate(neighbours):
+        other = neighbour.cart or cart
+        lateral = reach[neighbour.side] + other.half_width + neighbour.gap
+        reach[neighbour.side] = lateral + other.half_width
+        nominal = Pose2D(cart.mouth_x - other.mouth_x,
+                         cart.rail_centre.y - other.rail_centre.y + _side_sign(neighbour.side) * lateral, 0.0)
+        centre = compose(nominal, other.rail_centre)
+        moved = Pose2D(centre.x + neighbour.offset.x, centre.y + neighbour.offset.y, neighbour.offset.yaw)
+        placed.append(cart_solids(other, compose(moved, inverse(other.rail_centre)), owner=f"cart{k + 2}"))
+    return placed
 
 
 def start_pose(cart: CartSpec, start_distance: float, start_offset) -> Pose2D:
@@ -107,18 +154,80 @@ def _uniform_offset(rng: np.random.Generator, y_max: float, yaw_max: float) -> t
     return float(rng.uniform(-y_max, y_max)), float(rng.uniform(-yaw_max, yaw_max))
 
 
-def _paper_solids(name: str, cart: CartSpec, gap: float, side: str) -> list[Solid]:
-    solids = list(cart_solids(cart))
+def _reach(cart: CartSpec, neighbours: list[tuple[Solid, Solid]], side: str) -> float:
+    """How far beside the rails' centre line side ``side`` is occupied: the target's envelope or
+    the outermost outline point of a neighbour there."""
+    sign, centre = _side_sign(side), cart.rail_centre.y
+    outer = [float(np.max(sign * (rail.outline[:, 1] - centre))) for rails in neighbours for rail in rails]
+    return max([cart.half_width, *outer])
+
+
+def _back_reach(cart: CartSpec, neighbours: list[tuple[Solid, Solid]]) -> float:
+    """The x of the backmost point of the target cart and its neighbours."""
+    backs = [float(rail.outline[:, 0].max()) for rails in neighbours for rail in rails]
+    return max([cart.rail_centre.x + cart.rail_length / 2, *backs])
+
+
+def _paper_solids(name: str, cart: CartSpec, composition: Composition) -> list[Solid]:
+    """The target, the scenario's walls ``wall_gap`` beyond whatever stands on their side (and
+    behind every cart's back), the neighbours, the user's objects."""
+    side = composition.side
     other = "left" if side == "right" else "right"
+    neighbours = composition.neighbours
+    if neighbours is None:
+        neighbours = (Neighbour(side, composition.cart_gap),) if name == "DC" else ()
+    carts = place_neighbours(cart, neighbours)
+    gap = composition.wall_gap
+    inner = {s: _reach(cart, [c for c, n in zip(carts, neighbours) if n.side == s], s) + gap for s in SIDES}
+    back = _back_reach(cart, carts) + gap
+    solids = list(cart_solids(cart))
     if name == "SW":
-        solids.append(side_wall(cart, side, gap))
+        solids.append(side_wall(cart, side, inner[side], back))
     elif name == "DC":
-        solids.append(side_wall(cart, other, gap))
-        solids.extend(neighbour_cart(cart, side, gap))
+        solids.append(side_wall(cart, other, inner[other], back))
     elif name == "TW":
-        solids += [side_wall(cart, "left", gap, "wall_left"), side_wall(cart, "right", gap, "wall_right"),
-                   back_wall(cart, gap)]
-    return solids
+        solids += [side_wall(cart, "left", inner["left"], back, "wall_left"),
+                   side_wall(cart, "right", inner["right"], back, "wall_right"),
+                   back_wall(cart, back, inner["left"], inner["right"])]
+    for rails in carts:
+        solids.extend(rails)
+    return solids + user_objects(composition)
+
+
+def user_objects(composition: Composition) -> list[Solid]:
+    """The solids of ``objects``, owners "object0", "object1", ..."""
+    return [o.solid(f"object{k}") for k, o in enumerate(composition.objects)]
+
+
+def envelope(cart: CartSpec) -> np.ndarray:
+    """The target cart's envelope: the box from its mouth to its back, ``half_width`` either side."""
+    x0, x1 = cart.mouth_x, cart.mouth_x + cart.rail_length
+    y0, y1 = cart.rail_centre.y - cart.half_width, cart.rail_centre.y + cart.half_width
+    return np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+
+
+def _check_placement(scene_solids: list[Solid], cart: CartSpec, start_footprint: np.ndarray) -> None:
+    """ValueError if a neighbour or object overlaps the target's envelope, or any solid the robot's
+    start footprint."""
+    box = envelope(cart)
+    for solid in scene_solids:
+        if solid.owner == "target":
+            continue
+        if any(convex_overlap(part, box) for part in solid.parts):
+            raise ValueError(f"scenario_params: {solid.owner} ({_key_of(solid.owner)}) overlaps the target "
+                             f"cart's envelope")
+    for solid in scene_solids:
+        if any(convex_overlap(part, start_footprint) for part in solid.parts):
+            raise ValueError(f"the robot's start footprint overlaps {solid.owner} ({_key_of(solid.owner)}); "
+                             f"move it or change start_distance / start_offset")
+
+
+def _key_of(owner: str) -> str:
+    """The scenario_params entry that made the solid of ``owner``."""
+    for prefix, key, first in (("cart", "neighbours", 2), ("object", "objects", 0)):
+        if owner.startswith(prefix) and owner[len(prefix):].isdigit():
+            return f"{key}[{int(owner[len(prefix):]) - first}]"
+    return "the target cart" if owner == "target" else "the scenario's own solid"
 
 
 def _random_solids(cart: CartSpec, rng: np.random.Generator) -> tuple[list[Solid], dict]:
@@ -129,15 +238,16 @@ def _random_solids(cart: CartSpec, rng: np.random.Generator) -> tuple[list[Solid
     rng.shuffle(sides)
     if rng.random() < 0.5:
         gap = float(rng.uniform(0.05, 0.40))
-        solids.extend(neighbour_cart(cart, sides[0], gap))
+        solids.extend(place_neighbours(cart, [Neighbour(sides[0], gap)])[0])
         params["cart2"] = (sides[0], gap)
     n_walls = int(rng.integers(0, 4))
+    back = cart.rail_centre.x + cart.rail_length / 2
     for k, side in enumerate(["left", "right", "back"][:n_walls]):
         gap = float(rng.uniform(0.05, 0.60))
         if side == "back":
-            solids.append(back_wall(cart, gap))
+            solids.append(back_wall(cart, back + gap, cart.half_width + gap, cart.half_width + gap))
         elif params.get("cart2", (None,))[0] != side:
-            solids.append(side_wall(cart, side, gap, owner=f"wall{k}"))
+            solids.append(side_wall(cart, side, cart.half_width + gap, back + gap, owner=f"wall{k}"))
     for k in range(int(rng.integers(0, 5))):
         side = rng.choice([-1.0, 1.0])
         x = float(rng.uniform(cart.mouth_x - 2.0, cart.mouth_x + cart.rail_length))
@@ -150,23 +260,30 @@ def _random_solids(cart: CartSpec, rng: np.random.Generator) -> tuple[list[Solid
 
 
 def build_scene(name: str, cart: CartSpec, rng: np.random.Generator, start_distance: float,
-                start_offset=None, gap: float = DEFAULT_GAP, side: str = "right") -> Scene:
-    """Build scenario ``name`` (one of SCENARIOS) for ``cart``, drawing randomness from ``rng``."""
+                start_offset=None, robot: RobotSpec | None = None, **scenario_params) -> Scene:
+    """Build scenario ``name`` (one of SCENARIOS) for ``cart`` with the ``scenario_params`` of the
+    module docstring, drawing randomness from ``rng``; ``robot`` (default `RobotSpec()`) gives the
+    footprint that must start clear of every solid."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
-    if not (math.isfinite(gap) and gap > 0):
-        raise ValueError(f"gap must be > 0, got {gap!r}")
-    _side_sign(side)
+    composition = read_composition(name, scenario_params)
+    objects = user_objects(composition)
     if name == "random":
         solids, params = _random_solids(cart, rng)
         default_offset = _uniform_offset(rng, 0.10, math.radians(20.0))
+        checked = objects
+        solids += objects
     else:
-        solids, params = _paper_solids(name, cart, gap, side), {"gap": gap, "side": side}
+        solids = checked = _paper_solids(name, cart, composition)
+        params = {"gap": composition.gap, "wall_gap": composition.wall_gap, "cart_gap": composition.cart_gap,
+                  "side": composition.side}
         default_offset = _uniform_offset(rng, 0.05, math.radians(10.0))
     offset = default_offset if start_offset is None else _offset_pair(start_offset, cart)
     params["start_offset"] = offset
-    return Scene(name, cart, tuple(solids), start_pose(cart, start_distance, offset), params)
+    start = start_pose(cart, start_distance, offset)
+    _check_placement(checked, cart, footprint(robot or RobotSpec(), start))
+    return Scene(name, cart, tuple(solids), start, params)
 
 
-__all__ = ["PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS", "build_scene",
+__all__ = ["PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS", "build_scene", "envelope", "place_neighbours",
            "start_pose"]

@@ -14,7 +14,7 @@ import numpy as np
 from dock_env.geometry import IDENTITY, Pose2D
 from dock_env.specs import CartSpec
 
-KINDS = ("rail", "wall", "pallet")
+KINDS = ("rail", "wall", "pallet", "tote")
 
 
 @dataclass(frozen=True, eq=False)

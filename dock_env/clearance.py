@@ -1,0 +1,75 @@
+"""Distances between convex polygons, and the approach corridor a scene keeps clear.
+
+Polygons are (K, 2) vertex arrays in either orientation. Two convex polygons A and B overlap
+when no edge normal of either separates them (separating axis theorem): for every edge normal n
+of A or B, the intervals {a . n} and {b . n} intersect. Touching counts as overlap. Their
+distance is 0 when they overlap, else the smallest distance of a vertex of one to an edge of the
+other (a closest pair of disjoint convex polygons always includes a vertex).
+
+The corridor (`corridor`) is what the robot sweeps from its start to the cart's mouth: the convex
+hull of its footprint at the start pose and at the entry pose (heading along the rails, centred
+between them, its front edge on the mouth plane). Driving straight from one pose to the other
+while turning at a constant rate sweeps a region that leaves this hull by at most the sagitta of
+a corner's arc, r (1 - cos(dpsi / 2)): 5 mm for the robot's half-diagonal r = 0.35 m and a start
+yaw dpsi = 20 deg, well inside the margin `CORRIDOR_MARGIN` a clear corridor keeps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from dock_env.geometry import Pose2D
+from dock_env.specs import CartSpec, RobotSpec
+
+CORRIDOR_MARGIN = 0.10  # m: the least distance from the corridor to any solid but the target's rails
+
+
+def footprint(robot: RobotSpec, pose: Pose2D) -> np.ndarray:
+    """The robot's body outline (4, 2) in the world with frame R at ``pose``."""
+    return pose.transform_points(np.array(robot.outline))
+
+
+def entry_pose(cart: CartSpec, robot: RobotSpec) -> Pose2D:
+    """Frame R with the robot centred between the rails, heading along them, front on the mouth plane."""
+    return Pose2D(cart.mouth_x - robot.length / 2, cart.rail_centre.y, 0.0)
+
+
+def corridor(cart: CartSpec, robot: RobotSpec, start: Pose2D) -> np.ndarray:
+    """The approach corridor (module docstring): a convex polygon, counter-clockwise."""
+    corners = np.concatenate([footprint(robot, start), footprint(robot, entry_pose(cart, robot))])
+    return corners[ConvexHull(corners).vertices]
+
+
+def _normals(polygon: np.ndarray) -> np.ndarray:
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    return np.stack([edges[:, 1], -edges[:, 0]], axis=1)
+
+
+def convex_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """True if the convex polygons ``a`` and ``b`` overlap or touch (separating axis theorem)."""
+    axes = np.concatenate([_normals(a), _normals(b)]).T  # (2, Ka + Kb)
+    pa, pb = a @ axes, b @ axes
+    return bool(np.all((pa.max(axis=0) >= pb.min(axis=0)) & (pb.max(axis=0) >= pa.min(axis=0))))
+
+
+def _vertex_edge_distance(points: np.ndarray, polygon: np.ndarray) -> float:
+    """The least distance of ``points`` (N, 2) to the edges of ``polygon``."""
+    p, q = polygon, np.roll(polygon, -1, axis=0)
+    e = q - p
+    w = points[:, None, :] - p[None, :, :]
+    along = np.clip(np.einsum("nkd,kd->nk", w, e) / np.einsum("kd,kd->k", e, e), 0.0, 1.0)
+    gap = w - along[..., None] * e[None, :, :]
+    return float(np.sqrt(np.einsum("nkd,nkd->nk", gap, gap).min()))
+
+
+def convex_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """The distance between the convex polygons ``a`` and ``b`` (0 when they overlap)."""
+    if convex_overlap(a, b):
+        return 0.0
+    return min(_vertex_edge_distance(a, b), _vertex_edge_distance(b, a))
+
+
+def solid_distance(parts, polygon: np.ndarray) -> float:
+    """The distance between a union of convex ``parts`` and the convex ``polygon``."""
+    return min(convex_distance(part, polygon) for part in parts)
