@@ -35,6 +35,14 @@ def entry_pose(cart: CartSpec, robot: RobotSpec) -> Pose2D:
     return Pose2D(cart.mouth_x - robot.length / 2, cart.rail_centre.y, 0.0)
 
 
+def envelope(cart: CartSpec) -> np.ndarray:
+    """The target cart's envelope: the box from its mouth to its back, ``half_width`` either side of
+    the rails' centre line, counter-clockwise."""
+    x0, x1 = cart.mouth_x, cart.mouth_x + cart.rail_length
+    y0, y1 = cart.rail_centre.y - cart.half_width, cart.rail_centre.y + cart.half_width
+    return np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+
+
 def corridor(cart: CartSpec, robot: RobotSpec, start: Pose2D) -> np.ndarray:
     """The approach corridor (module docstring): a convex polygon, counter-clockwise."""
     corners = np.concatenate([footprint(robot, start), footprint(robot, entry_pose(cart, robot))])

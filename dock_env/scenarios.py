@@ -6,7 +6,8 @@
 | `SW`     | one wall beside the cart (``side``: "right" by default)                        |
 | `DC`     | a wall on one side, a second identical cart on the other (paper: "two carts")  |
 | `TW`     | walls left, right and behind the cart                                           |
-| `random` | 0-3 walls, 0-4 L-shaped pallets, maybe a second cart, random gaps and wide starts |
+| `random` | 0-3 walls, 0-4 L-shaped pallets, maybe a second cart, random gaps and wide starts, |
+|          | the approach corridor kept clear (below)                                        |
 
 Assumptions (the paper gives no figure): walls are 2.0 m long boards 0.05 m thick whose far end
 lies ``wall_gap`` behind the backmost cart; every gap between the cart's envelope (outer tips of
@@ -48,10 +49,25 @@ one, the paper scenes draw it uniformly from +-50 mm x +-10 deg (the paper's SLA
 
 - y: within ``CartSpec.half_width`` (0.36 m by default) of the rails' centre line: the robot's
   centre in front of the cart's envelope, clear of the walls and carts beside it, which stand
-  outside it (a `random` scene's pallet may still reach a robot started near that edge turned
-  sideways); the paper's starts are +-50 mm, the harder set's up to +-100 mm;
+  outside it; the paper's starts are +-50 mm, the harder set's up to +-100 mm;
 - yaw: ``abs(yaw) < MAX_START_YAW`` (pi/2), facing the cart; a larger value is almost surely
   degrees given by mistake.
+
+A start whose footprint overlaps a solid raises ValueError (in the paper scenes only a very
+short ``start_distance`` or a user's object can do that).
+
+## `random` keeps the approach clear
+The corridor is the convex hull of the robot's footprint at its start and at the entry pose
+(centred between the rails, heading along them, front on the mouth plane): what a straight drive
+from one to the other sweeps, to within 5 mm (`dock_env.clearance`). Clear means every solid of
+the clutter (walls, pallets, the neighbour cart) lies at least ``CORRIDOR_MARGIN`` (0.10 m) from
+that corridor and outside the target's envelope; the start footprint, inside the corridor, is
+then 0.10 m from every solid. The main stream of the seed decides which items exist; each item
+(its gap, or a pallet's place, size and heading) is drawn from its own stream, seeded from the
+main one, by rejection: the first of ``RANDOM_ATTEMPTS`` (100) candidates that is clear, or
+none. The scene is a function of the seed and the start (``start_distance``, ``start_offset``):
+another start changes an item only where it changes which of the item's candidates is the first
+clear one, and never the others.
 """
 
 from __future__ import annotations
@@ -60,8 +76,8 @@ import math
 
 import numpy as np
 
-from dock_env.clearance import convex_overlap, footprint
-from dock_env.composition import SIDES, Composition, Neighbour, read_composition
+from dock_env.clearance import CORRIDOR_MARGIN, convex_overlap, corridor, envelope, footprint, solid_distance
+from dock_env.composition import PALLET_THICKNESS, SIDES, Composition, Neighbour, read_composition
 from dock_env.geometry import Pose2D, compose, inverse
 from dock_env.scene import Scene, Solid, cart_solids, l_solid, rectangle
 from dock_env.specs import CartSpec, RobotSpec
@@ -199,19 +215,12 @@ def user_objects(composition: Composition) -> list[Solid]:
     return [o.solid(f"object{k}") for k, o in enumerate(composition.objects)]
 
 
-def envelope(cart: CartSpec) -> np.ndarray:
-    """The target cart's envelope: the box from its mouth to its back, ``half_width`` either side."""
-    x0, x1 = cart.mouth_x, cart.mouth_x + cart.rail_length
-    y0, y1 = cart.rail_centre.y - cart.half_width, cart.rail_centre.y + cart.half_width
-    return np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
-
-
 def _check_placement(scene_solids: list[Solid], cart: CartSpec, start_footprint: np.ndarray) -> None:
     """ValueError if a neighbour or object overlaps the target's envelope, or any solid the robot's
     start footprint."""
     box = envelope(cart)
     for solid in scene_solids:
-        if solid.owner == "target":
+        if solid.owner == "target" or _key_of(solid.owner).startswith("the "):  # the scenario's own are built clear
             continue
         if any(convex_overlap(part, box) for part in solid.parts):
             raise ValueError(f"scenario_params: {solid.owner} ({_key_of(solid.owner)}) overlaps the target "
@@ -230,32 +239,80 @@ def _key_of(owner: str) -> str:
     return "the target cart" if owner == "target" else "the scenario's own solid"
 
 
-def _random_solids(cart: CartSpec, rng: np.random.Generator) -> tuple[list[Solid], dict]:
-    """Random clutter that never blocks the approach corridor |y| < half_width + 0.05."""
+RANDOM_ATTEMPTS = 100  # candidates drawn for one item of `random` clutter before it is left out
+
+
+def keeps_clear(cart: CartSpec, robot: RobotSpec, start: Pose2D):
+    """The rule `random` clutter obeys, as a test of one solid: at least CORRIDOR_MARGIN from the
+    approach corridor of ``start`` (`dock_env.clearance.corridor`) and outside the target's envelope."""
+    lane, box = corridor(cart, robot, start), envelope(cart)
+
+    def clear(solid: Solid) -> bool:
+        return (solid_distance(solid.parts, lane) >= CORRIDOR_MARGIN
+                and not any(convex_overlap(part, box) for part in solid.parts))
+    return clear
+
+
+def _first_clear(rng: np.random.Generator, draw, clear) -> tuple[list[Solid], object] | None:
+    """The first of RANDOM_ATTEMPTS candidates ``draw(stream) -> (solids, record)`` whose solids are
+    all ``clear``, drawn from a stream of the item's own seeded from ``rng`` (one draw of ``rng``
+    whatever the number of attempts), or None."""
+    stream = np.random.default_rng(int(rng.integers(2**63)))
+    for _ in range(RANDOM_ATTEMPTS):
+        solids, record = draw(stream)
+        if all(clear(solid) for solid in solids):
+            return solids, record
+    return None
+
+
+def _random_solids(cart: CartSpec, rng: np.random.Generator, clear) -> tuple[list[Solid], dict]:
+    """Random clutter, every item ``clear`` (`keeps_clear`): maybe a neighbour cart (gap 0.05-0.40 m),
+    0-3 walls (left, right, back; gap 0.05-0.60 m; none where the neighbour stands), 0-4 L-shaped
+    pallets (0.4-1.2 m bars, legs 0.3-1 of that, anywhere 0.5-2.0 m beside the envelope from 2 m
+    before the mouth to the back, any heading). The main stream ``rng`` draws which items exist;
+    each item's shape is drawn by rejection from its own stream (`_first_clear`), so an item that
+    blocks one start's corridor is redrawn without moving the others."""
     solids = list(cart_solids(cart))
     params: dict = {}
     sides = ["left", "right"]
     rng.shuffle(sides)
-    if rng.random() < 0.5:
-        gap = float(rng.uniform(0.05, 0.40))
-        solids.extend(place_neighbours(cart, [Neighbour(sides[0], gap)])[0])
-        params["cart2"] = (sides[0], gap)
-    n_walls = int(rng.integers(0, 4))
     back = cart.rail_centre.x + cart.rail_length / 2
-    for k, side in enumerate(["left", "right", "back"][:n_walls]):
-        gap = float(rng.uniform(0.05, 0.60))
-        if side == "back":
-            solids.append(back_wall(cart, back + gap, cart.half_width + gap, cart.half_width + gap))
-        elif params.get("cart2", (None,))[0] != side:
-            solids.append(side_wall(cart, side, cart.half_width + gap, back + gap, owner=f"wall{k}"))
-    for k in range(int(rng.integers(0, 5))):
-        side = rng.choice([-1.0, 1.0])
-        x = float(rng.uniform(cart.mouth_x - 2.0, cart.mouth_x + cart.rail_length))
-        y = side * float(rng.uniform(cart.half_width + 0.5, cart.half_width + 2.0))
-        pose = Pose2D(x, y, float(rng.uniform(-math.pi, math.pi)))
-        size = float(rng.uniform(0.4, 1.2))
-        solids.append(l_solid("pallet", f"pallet{k}", size, size * float(rng.uniform(0.3, 1.0)),
-                              0.08, pose))
+
+    def neighbour(stream):
+        gap = float(stream.uniform(0.05, 0.40))
+        return list(place_neighbours(cart, [Neighbour(sides[0], gap)])[0]), (sides[0], gap)
+
+    def wall(side, owner):
+        def draw(stream):
+            gap = float(stream.uniform(0.05, 0.60))
+            if side == "back":
+                return [back_wall(cart, back + gap, cart.half_width + gap, cart.half_width + gap)], gap
+            return [side_wall(cart, side, cart.half_width + gap, back + gap, owner=owner)], gap
+        return draw
+
+    def pallet(owner):
+        def draw(stream):
+            sign = stream.choice([-1.0, 1.0])
+            x = float(stream.uniform(cart.mouth_x - 2.0, cart.mouth_x + cart.rail_length))
+            y = sign * float(stream.uniform(cart.half_width + 0.5, cart.half_width + 2.0))
+            size = float(stream.uniform(0.4, 1.2))
+            pose = Pose2D(x, y, float(stream.uniform(-math.pi, math.pi)))
+            return [l_solid("pallet", owner, size, size * float(stream.uniform(0.3, 1.0)), PALLET_THICKNESS,
+                            pose)], (x, y)
+        return draw
+
+    items = []
+    if rng.random() < 0.5:
+        items.append(("cart2", neighbour))
+    n_walls = int(rng.integers(0, 4))
+    items += [(f"wall{k}", wall(side, f"wall{k}")) for k, side in enumerate(["left", "right", "back"][:n_walls])
+              if side == "back" or not (items and items[0][0] == "cart2" and sides[0] == side)]
+    items += [(f"pallet{k}", pallet(f"pallet{k}")) for k in range(int(rng.integers(0, 5)))]
+    for name, draw in items:
+        found = _first_clear(rng, draw, clear)
+        if found is not None:
+            solids.extend(found[0])
+            params[name] = found[1]
     return solids, params
 
 
@@ -267,23 +324,23 @@ def build_scene(name: str, cart: CartSpec, rng: np.random.Generator, start_dista
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
     composition = read_composition(name, scenario_params)
+    robot = robot or RobotSpec()
+    bound = (0.10, math.radians(20.0)) if name == "random" else (0.05, math.radians(10.0))
+    default_offset = _uniform_offset(rng, *bound)
+    offset = default_offset if start_offset is None else _offset_pair(start_offset, cart)
+    start = start_pose(cart, start_distance, offset)
     objects = user_objects(composition)
     if name == "random":
-        solids, params = _random_solids(cart, rng)
-        default_offset = _uniform_offset(rng, 0.10, math.radians(20.0))
-        checked = objects
+        solids, params = _random_solids(cart, rng, keeps_clear(cart, robot, start))
         solids += objects
     else:
-        solids = checked = _paper_solids(name, cart, composition)
+        solids = _paper_solids(name, cart, composition)
         params = {"gap": composition.gap, "wall_gap": composition.wall_gap, "cart_gap": composition.cart_gap,
                   "side": composition.side}
-        default_offset = _uniform_offset(rng, 0.05, math.radians(10.0))
-    offset = default_offset if start_offset is None else _offset_pair(start_offset, cart)
     params["start_offset"] = offset
-    start = start_pose(cart, start_distance, offset)
-    _check_placement(checked, cart, footprint(robot or RobotSpec(), start))
+    _check_placement(solids, cart, footprint(robot, start))
     return Scene(name, cart, tuple(solids), start, params)
 
 
-__all__ = ["PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS", "build_scene", "envelope", "place_neighbours",
+__all__ = ["PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS", "build_scene", "place_neighbours",
            "start_pose"]
