@@ -78,6 +78,15 @@ def convex_distance(a: np.ndarray, b: np.ndarray) -> float:
     return min(_vertex_edge_distance(a, b), _vertex_edge_distance(b, a))
 
 
+def circle_overlap(centre, radius: float, polygon: np.ndarray) -> bool:
+    """True if the circle meets the convex ``polygon``: its centre inside (on one side of every
+    edge) or within ``radius`` of an edge."""
+    c = np.asarray(centre, dtype=float)
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    side = edges[:, 0] * (c[1] - polygon[:, 1]) - edges[:, 1] * (c[0] - polygon[:, 0])
+    return bool(np.all(side >= 0) or np.all(side <= 0)) or _vertex_edge_distance(c[None, :], polygon) <= radius
+
+
 def solid_distance(parts, polygon: np.ndarray) -> float:
     """The distance between a union of convex ``parts`` and the convex ``polygon``."""
     return min(convex_distance(part, polygon) for part in parts)

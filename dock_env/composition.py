@@ -13,15 +13,17 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from dock_env.geometry import IDENTITY, Pose2D
+from dock_env.people import WalkingPerson
 from dock_env.scene import Solid, l_solid, rectangle
 from dock_env.specs import CartSpec
 
 SIDES = ("left", "right")
 OBJECT_KINDS = ("pallet", "tote")
-SCENE_KEYS = ("gap", "wall_gap", "cart_gap", "side", "neighbours", "objects")
-RANDOM_SCENE_KEYS = ("objects",)  # `random` draws its own gaps, side and neighbours
+SCENE_KEYS = ("gap", "wall_gap", "cart_gap", "side", "neighbours", "objects", "people")
+RANDOM_SCENE_KEYS = ("objects", "people")  # `random` draws its own gaps, side and neighbours
 NEIGHBOUR_KEYS = ("side", "gap", "offset", "cart")
 OBJECT_KEYS = ("kind", "pose", "size", "thickness")
+PERSON_KEYS = ("start", "end", "speed", "start_time", "step_length", "stance_width", "leg_radius")
 DEFAULT_GAP = 0.10
 PALLET_THICKNESS = 0.08  # m, the bar and leg width of an L-shaped pallet (assumed)
 
@@ -66,6 +68,7 @@ class Composition:
     side: str = "right"
     neighbours: tuple[Neighbour, ...] | None = None
     objects: tuple[PlacedObject, ...] = ()
+    people: tuple[WalkingPerson, ...] = ()
 
 
 def _number(value, key: str, lower: float | None = None, strict: bool = True) -> float:
@@ -139,6 +142,23 @@ def _object(value, key: str) -> PlacedObject:
     return PlacedObject(entry["kind"], _pose(entry["pose"], f"{key}.pose"), size, thickness)  # type: ignore[arg-type]
 
 
+def _person(value, key: str) -> WalkingPerson:
+    entry = _entry(value, key, PERSON_KEYS)
+    for required in ("start", "end"):
+        if required not in entry:
+            raise ValueError(f"scenario_params {key}.{required} is required")
+    start, end = (tuple(_number(v, f"{key}.{name}[{i}]")
+                        for i, v in enumerate(_sequence(entry[name], f"{key}.{name}", 2)))
+                  for name in ("start", "end"))
+    if start == end:
+        raise ValueError(f"scenario_params {key}.end must differ from {key}.start, got {end!r}")
+    default = WalkingPerson(start, end)  # type: ignore[arg-type]
+    values = {name: _number(entry.get(name, getattr(default, name)), f"{key}.{name}", 0.0, strict)
+              for name, strict in (("speed", True), ("start_time", False), ("step_length", True),
+                                   ("stance_width", False), ("leg_radius", True))}
+    return WalkingPerson(start, end, **values)  # type: ignore[arg-type]
+
+
 def read_composition(name: str, params: Mapping | None) -> Composition:
     """``params`` (scenario_params) of scenario ``name`` as a validated `Composition`."""
     params = dict(params or {})
@@ -153,5 +173,6 @@ def read_composition(name: str, params: Mapping | None) -> Composition:
         neighbours = tuple(_neighbour(v, f"neighbours[{i}]", cart_gap)
                            for i, v in enumerate(_sequence(neighbours, "neighbours")))
     objects = tuple(_object(v, f"objects[{i}]") for i, v in enumerate(_sequence(params.get("objects", ()), "objects")))
+    people = tuple(_person(v, f"people[{i}]") for i, v in enumerate(_sequence(params.get("people", ()), "people")))
     return Composition(gap, _number(params.get("wall_gap", gap), "wall_gap", 0.0), cart_gap,
-                       _side(params.get("side", "right"), "side"), neighbours, objects)
+                       _side(params.get("side", "right"), "side"), neighbours, objects, people)

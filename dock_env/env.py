@@ -55,7 +55,7 @@ vectorised, and exactly the step reward. ``info["reward_terms"]`` itemises every
 A stop is the end of a motion: once the robot has travelled ``TaskSpec.min_travel``, commanded
 and measured speeds below ``stop_speed``/``stop_omega`` mean it stopped (before that, a
 controller may wait for its first estimate). Terminated on: success (stopped with the pose in S
-within tolerance); a collision with any solid; a stop outside tolerance (the paper's
+within tolerance); a collision with any solid or person; a stop outside tolerance (the paper's
 "misrecognition" failure); leaving ``area_radius`` around S. Truncated after ``max_steps``.
 
 With ``TaskSpec(dock_to_pin=True)`` (the paper's "odometry mode"), a successful stop at S does not
@@ -82,7 +82,7 @@ reward=RewardSpec(), scenario_params=None)``. ``localizer`` is a registered name
 with ``estimate(points)``, or None; it goes to the localization stage, every other argument to
 this class. ``scenario_params`` composes the scene (gaps to walls and to neighbour carts,
 neighbours on either side, shifted, turned or of other dimensions, pallets and totes placed by
-the user): the keys are tabled in `dock_env.scenarios`.
+the user, people walking through it): the keys are tabled in `dock_env.scenarios`.
 
 ``reset(options=...)``, each for that episode only:
 
@@ -374,7 +374,8 @@ class CartDockEnv(gym.Env):
         if self._scan is None:
             self._lidar_bits.state = self._lidar_start
             self._lidar_bits.advance(self._steps << 32)
-            self._scan = self._episode_lidar.scan(self.world.track, self._starts, self._ends, self._lidar_rng)
+            self._scan = self._episode_lidar.scan(self.world.track, self._starts, self._ends, self._lidar_rng,
+                                                  self.world.crowd)
         return self._scan
 
     def _estimate_vector(self) -> np.ndarray:
@@ -453,8 +454,9 @@ class CartDockEnv(gym.Env):
         estimate = None if self.shown_estimate is None else compose(pose, self.shown_estimate.pose)
         points_world = pose.transform_points(self.scan.points)
         trail = np.array([(p.x, p.y) for p in self._trail])
+        crowd = self.world.crowd
         image = self._view.draw(self.scene.solids, robot_outline(pose, self.robot.outline), points_world,
-                                estimate, self.stop_world, trail)
+                                estimate, self.stop_world, trail, (crowd.leg_centres(self.world.time)[0], crowd.radii))
         label = f"{self.scenario} step {self._steps}  R in S: {heading_label(relative(self.stop_world, pose))}"
         cv2.putText(image, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
         return image

@@ -12,8 +12,9 @@ one: its last beam is at t_end, so the stamp (its first beam, ROS ``header.stamp
 t_s = t_end - max tau (beam times are evaluated as t_end - (max tau - tau_jk), so that rounding
 never puts one past t_end). The robot's pose P(t) at each beam time comes from a `PoseTrack` (the
 physics sub-step poses, interpolated as described there), and the beam is cast from the unit's
-pose at its own time, P(t_jk) m_j, against the static scene. The range is then turned into a
-point as a real driver does: with the unit's nominal mount and the beam's nominal angle, in
+pose at its own time, P(t_jk) m_j, against the static scene and against the legs of any people
+where they are at t_jk (`dock_env.people`). The range is then turned into a point as a real
+driver does: with the unit's nominal mount and the beam's nominal angle, in
 frame R at the stamp,
 
     p_jk = (x_j, y_j) + r_jk (cos(mu_j + lambda_k), sin(mu_j + lambda_k)),
@@ -40,7 +41,8 @@ import numba
 import numpy as np
 
 from dock_env.geometry import Pose2D
-from dock_env.raycast import BeamFans, cast_fans, cast_rays
+from dock_env.people import Crowd
+from dock_env.raycast import BeamFans, cast_circles, cast_fans, cast_rays
 from dock_env.sensor_effects import (
     discontinuity_partner,
     incidence_dropout,
@@ -139,17 +141,19 @@ class LidarArray:
         mounts = perturbed_mounts(spec.mounts, spec.mount_sigma_xy, spec.mount_sigma_yaw, rng)
         return LidarArray(spec, self.robot, mounts)
 
-    def true_ranges(self, motion: Pose2D | PoseTrack, starts: np.ndarray, ends: np.ndarray):
-        """Noise-free ranges (n_rays,) of every beam, the segment each hit (-1: none/blocked) and
-        the cosine of its incidence angle.
+    def true_ranges(self, motion: Pose2D | PoseTrack, starts: np.ndarray, ends: np.ndarray,
+                    crowd: Crowd | None = None):
+        """Noise-free ranges (n_rays,) of every beam, the segment each hit (-1: none/blocked; M + k:
+        leg k of ``crowd``, M = len(starts)) and the cosine of its incidence angle.
 
         ``starts``/``ends`` are CCW outline edges in the world frame. ``motion`` is the robot's
-        pose (a robot at rest) or its recent `PoseTrack`; a scan ends at the track's last time.
+        pose (a robot at rest, at time 0) or its recent `PoseTrack`; a scan ends at the track's last
+        time. ``crowd``'s legs are met where they are at each beam's time (`dock_env.people`).
         """
-        return self._cast(motion, starts, ends)[:3]
+        return self._cast(motion, starts, ends, crowd)[:3]
 
     def scan(self, motion: Pose2D | PoseTrack, starts: np.ndarray, ends: np.ndarray,
-             rng: np.random.Generator) -> LidarScan:
+             rng: np.random.Generator, crowd: Crowd | None = None) -> LidarScan:
         """A noisy scan (arguments as in `true_ranges`): mixed pixels, Gaussian range noise, random,
         incidence and grazing-angle dropouts, range limits.
 
@@ -157,7 +161,7 @@ class LidarArray:
         uniform (dropout), and with mixed pixels on two more uniforms (mixing, weight).
         """
         spec = self.spec
-        ranges, index, cos_incidence, stamp = self._cast(motion, starts, ends)
+        ranges, index, cos_incidence, stamp = self._cast(motion, starts, ends, crowd)
         hits = np.flatnonzero(index >= 0)
         noise, drop_draw = rng.standard_normal(len(hits)), rng.random(len(hits))
         if spec.mixed_pixel_probability > 0:
@@ -179,18 +183,25 @@ class LidarArray:
         return LidarScan(all_ranges.reshape(len(spec.mounts), spec.n_beams), points, beams, self.beam_times[beams],
                          stamp, spec.time_increment, spec.scan_period)
 
-    def _cast(self, motion: Pose2D | PoseTrack, starts: np.ndarray, ends: np.ndarray):
+    def _cast(self, motion: Pose2D | PoseTrack, starts: np.ndarray, ends: np.ndarray, crowd: Crowd | None = None):
         """(ranges, index, cos_incidence, stamp) of the scan ending at the motion's last time."""
         if self.timed:
             track = motion if isinstance(motion, PoseTrack) else PoseTrack.at_rest(motion)
             stamp = track.end_time - self.scan_span
             stamp_pose, fans, origins, directions = self._timed_rays(track)
+            beam_times = track.end_time - self._time_to_end
         else:
             stamp, stamp_pose = (motion.end_time, motion.end_pose) if isinstance(motion, PoseTrack) else (0.0, motion)
             fans, origins, directions = self._instant_fans, self._cast_origins, self._cast_directions
+            beam_times = np.array([stamp])
         inv = _world_to_robot(stamp_pose)
         s_r, e_r = starts @ inv[0] + inv[1], ends @ inv[0] + inv[1]
         ranges, index, cos_incidence = cast_fans(fans, origins, directions, s_r, e_r)
+        if crowd:
+            legs = cast_circles(origins, directions, crowd.leg_centres(beam_times) @ inv[0] + inv[1], crowd.radii)
+            nearer = legs[0] < ranges
+            ranges[nearer], index[nearer], cos_incidence[nearer] = (legs[0][nearer], len(starts) + legs[1][nearer],
+                                                                    legs[2][nearer])
         ranges[self._blocked] = np.inf
         index[self._blocked] = -1
         return ranges, index, cos_incidence, stamp

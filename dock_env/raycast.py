@@ -11,6 +11,9 @@ The hit o + t d = p + u e solves, with cross(a, b) = a_x b_y - a_y b_x,
 `cast_rays` evaluates every (ray, segment) pair with a few BLAS products; it serves arbitrary
 rays (the body's self-occlusion mask is computed once with it).
 
+`cast_circles` adds round obstacles that move (people's legs): each beam meets each circle where
+it is at that beam's own time, in closed form.
+
 `cast_fans` serves scans. Its beams come in fans (`BeamFans`): fan g holds beams
 b = first_g + i, i = 0 .. count_g - 1, whose bearings are a_g + i s_g and whose origins lie
 within slack_g of a common point c_g. An instantaneous scan is one fan per lidar unit with
@@ -70,6 +73,33 @@ def cast_rays(origins: np.ndarray, directions: np.ndarray, starts: np.ndarray,
     index = np.argmin(t, axis=1)
     ranges = t[np.arange(n_rays), index]
     return ranges, np.where(np.isfinite(ranges), index, -1)
+
+
+def cast_circles(origins: np.ndarray, directions: np.ndarray, centres: np.ndarray,
+                 radii: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First hit of each beam against circles: beam b leaves origins[b] along the unit directions[b]
+    (B, 2) and meets circle c at centres[b, c] (B or 1, C, 2) of radius radii[c] (C,).
+
+    With w = o - c and beta = d . w, the point o + t d lies on the circle where
+    t^2 + 2 beta t + |w|^2 - r^2 = 0; the beam enters at t = -beta - sqrt(D), D = beta^2 - |w|^2 + r^2,
+    if D >= 0 and t > 0 (a beam that starts inside a circle sees none of it). The outward normal there
+    is (w + t d) / r, so the cosine of the incidence angle is -d . n = sqrt(D) / r.
+    Returns (ranges (B,), circle index (B,), cos_incidence (B,)) as `cast_fans` does (inf, -1, NaN
+    where no circle is hit).
+    """
+    n = len(origins)
+    if centres.shape[1] == 0:
+        return np.full(n, np.inf), np.full(n, -1), np.full(n, np.nan)
+    w = origins[:, None, :] - centres  # (B, C, 2)
+    beta = np.einsum("bd,bcd->bc", directions, w)
+    disc = beta**2 - np.einsum("bcd,bcd->bc", w, w) + radii**2
+    root = np.sqrt(np.maximum(disc, 0.0))
+    t = np.where((disc >= 0.0) & (-beta - root > _EPS), -beta - root, np.inf)
+    index = np.argmin(t, axis=1)
+    rows = np.arange(n)
+    ranges = t[rows, index]
+    hit = np.isfinite(ranges)
+    return ranges, np.where(hit, index, -1), np.where(hit, root[rows, index] / radii[index], np.nan)
 
 
 @dataclass(frozen=True, eq=False)

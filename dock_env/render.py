@@ -17,7 +17,8 @@ from dock_env.geometry import IDENTITY, Pose2D, compose
 
 COLOURS = {  # RGB
     "background": (245, 245, 240), "rail": (60, 60, 70), "wall": (150, 120, 90),
-    "pallet": (190, 150, 80), "tote": (90, 150, 170), "robot": (40, 110, 200), "points": (220, 30, 30),
+    "pallet": (190, 150, 80), "tote": (90, 150, 170), "person": (230, 120, 40),
+    "robot": (40, 110, 200), "points": (220, 30, 30),
     "estimate": (20, 160, 60), "truth": (20, 20, 20), "stop": (160, 60, 200), "trail": (120, 170, 230),
     "text": (20, 20, 20), "panel": (255, 255, 255),
 }
@@ -25,7 +26,7 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 FONT_SCALE = 0.45
 #: (swatch kind, colour key, text) of each legend row, top to bottom.
 LEGEND = (("box", "rail", "cart rails"), ("box", "wall", "walls"), ("box", "pallet", "pallets"),
-          ("box", "tote", "totes"),
+          ("box", "tote", "totes"), ("box", "person", "people's legs"),
           ("outline", "robot", "robot, heading"), ("line", "trail", "path so far"),
           ("dots", "points", "lidar returns"), ("frame", "stop", "stop frame S"),
           ("frame", "truth", "cart frame C, true"), ("frame", "estimate", "cart frame C, estimated"))
@@ -52,15 +53,19 @@ class SceneView:
         return np.round(np.stack([u, v], axis=1)).astype(np.int32)
 
     def draw(self, solids, robot_outline_world: np.ndarray, points_world: np.ndarray,
-             estimate_world: Pose2D | None, stop_world: Pose2D, trail: np.ndarray) -> np.ndarray:
+             estimate_world: Pose2D | None, stop_world: Pose2D, trail: np.ndarray,
+             legs: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The scene as an RGB image. ``robot_outline_world`` is :func:`robot_outline`'s polygon
         (RobotSpec.outline's corners, counter-clockwise from the rear right, so the front edge
-        runs from corner 1 to corner 2)."""
+        runs from corner 1 to corner 2); ``legs``: people's leg centres (K, 2) and radii (K,)."""
         image = np.empty((self.height, self.width, 3), dtype=np.uint8)
         image[:] = COLOURS["background"]
         for solid in solids:
             for part in solid.parts:
                 cv2.fillPoly(image, [self.to_pixels(part)], COLOURS[solid.kind])
+        for centre, radius in zip(*(legs or ((), ())), strict=True):
+            cv2.circle(image, _point(self.to_pixels(centre)[0]), max(1, round(radius * self.scale)),
+                       COLOURS["person"], -1, cv2.LINE_AA)
         if len(trail) > 1:
             cv2.polylines(image, [self.to_pixels(trail)], False, COLOURS["trail"], 2, cv2.LINE_AA)
         self._robot(image, self.to_pixels(robot_outline_world))

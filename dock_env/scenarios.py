@@ -34,12 +34,17 @@ Lengths in metres, angles in radians; a bad value raises ValueError naming the k
 | `objects`    | ``()``           | pallets and totes: dicts ``{"kind": "pallet" or "tote", "pose": (x,  |
 |              |                  | y, yaw), "size": (a, b), "thickness": 0.08 (pallets only)}``, see    |
 |              |                  | `dock_env.composition.PlacedObject`; owners "object0", "object1", ...|
+| `people`     | ``()``           | people walking through: dicts ``{"start": (x, y), "end": (x, y),     |
+|              |                  | "speed": 1.2, "start_time": 0, "step_length": 0.7, "stance_width":   |
+|              |                  | 0.2, "leg_radius": 0.05}`` (`dock_env.people`): seen by the lidar at |
+|              |                  | each beam's time; touching a leg is a collision                      |
 
 The scenario's walls keep their sides (SW: ``side``; DC: the side opposite ``side``; TW: both and
 the back) and stand ``wall_gap`` beyond the neighbours on their side. A neighbour or object that
 overlaps the target's envelope (`envelope`: mouth to back, ``half_width`` either side of the rails'
 centre line), or any solid that overlaps the robot's start footprint, raises ValueError naming
-the entry. `random` takes ``objects`` only (it draws its own gaps, side and neighbours).
+the entry, and so does a person whose leg stands on the start footprint at time 0. `random`
+takes ``objects`` and ``people`` only (it draws its own gaps, side and neighbours).
 With the defaults SC, SW, DC and TW are the paper's scenes, exactly.
 
 The robot starts ``start_distance`` (paper: 1.36 m) in front of the mouth, at lateral offset y and
@@ -76,7 +81,15 @@ import math
 
 import numpy as np
 
-from dock_env.clearance import CORRIDOR_MARGIN, convex_overlap, corridor, envelope, footprint, solid_distance
+from dock_env.clearance import (
+    CORRIDOR_MARGIN,
+    circle_overlap,
+    convex_overlap,
+    corridor,
+    envelope,
+    footprint,
+    solid_distance,
+)
 from dock_env.composition import PALLET_THICKNESS, SIDES, Composition, Neighbour, read_composition
 from dock_env.geometry import Pose2D, compose, inverse
 from dock_env.scene import Scene, Solid, cart_solids, l_solid, rectangle
@@ -194,7 +207,8 @@ def _paper_solids(name: str, cart: CartSpec, composition: Composition) -> list[S
         neighbours = (Neighbour(side, composition.cart_gap),) if name == "DC" else ()
     carts = place_neighbours(cart, neighbours)
     gap = composition.wall_gap
-    inner = {s: _reach(cart, [c for c, n in zip(carts, neighbours) if n.side == s], s) + gap for s in SIDES}
+    beside = {s: [c for c, n in zip(carts, neighbours, strict=True) if n.side == s] for s in SIDES}
+    inner = {s: _reach(cart, beside[s], s) + gap for s in SIDES}
     back = _back_reach(cart, carts) + gap
     solids = list(cart_solids(cart))
     if name == "SW":
@@ -229,6 +243,15 @@ def _check_placement(scene_solids: list[Solid], cart: CartSpec, start_footprint:
         if any(convex_overlap(part, start_footprint) for part in solid.parts):
             raise ValueError(f"the robot's start footprint overlaps {solid.owner} ({_key_of(solid.owner)}); "
                              f"move it or change start_distance / start_offset")
+
+
+def _check_people(people, start_footprint: np.ndarray) -> None:
+    """ValueError if a leg stands within its radius of the robot's start footprint at time 0."""
+    for k, person in enumerate(people):
+        for centre in person.leg_centres([0.0])[0]:
+            if circle_overlap(centre, person.leg_radius, start_footprint):
+                raise ValueError(f"scenario_params people[{k}] stands on the robot's start footprint at time 0; "
+                                 f"move its start or change start_distance / start_offset")
 
 
 def _key_of(owner: str) -> str:
@@ -339,7 +362,8 @@ def build_scene(name: str, cart: CartSpec, rng: np.random.Generator, start_dista
                   "side": composition.side}
     params["start_offset"] = offset
     _check_placement(solids, cart, footprint(robot, start))
-    return Scene(name, cart, tuple(solids), start, params)
+    _check_people(composition.people, footprint(robot, start))
+    return Scene(name, cart, tuple(solids), start, params, composition.people)
 
 
 __all__ = ["PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS", "build_scene", "place_neighbours",

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dock_env.geometry import IDENTITY, Pose2D
+from dock_env.people import WalkingPerson
 from dock_env.specs import CartSpec
 
 KINDS = ("rail", "wall", "pallet", "tote")
@@ -99,3 +100,4 @@ class Scene:
     solids: tuple[Solid, ...]
     start: Pose2D  # robot frame R in the world at reset
     params: dict
+    people: tuple[WalkingPerson, ...] = ()  # moving obstacles (dock_env.people), not solids

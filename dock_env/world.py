@@ -7,6 +7,11 @@ robot along, so contacts with rails and walls stop it physically instead of tele
 A ``space.on_collision`` begin-handler records every contact between the robot and a solid.
 A fresh Space is built on every reset.
 
+People's legs (`dock_env.people`) are kinematic circles: before each sub-step from t to t + dt a
+leg is put at c_j(t) with the velocity (c_j(t + dt) - c_j(t)) / dt, so pymunk moves it along its
+gait and pushes the robot it meets like any solid; a contact with one is a collision (kind
+"person").
+
 The world keeps the robot's recent poses as a `PoseTrack`: the pose at reset and after every
 sub-step, at times k dt since reset, over the last ``history`` seconds (at least the latest
 pose). A rotating lidar reads from it the pose at each beam's time.
@@ -21,6 +26,7 @@ import numpy as np
 import pymunk
 
 from dock_env.geometry import Pose2D
+from dock_env.people import Crowd
 from dock_env.robot import Drive
 from dock_env.scene import Scene
 from dock_env.specs import RobotSpec
@@ -53,6 +59,17 @@ class DockWorld:
                 shape.friction = 0.6
                 shape.kind = solid.kind
                 self.space.add(shape)
+        self.crowd = Crowd(scene.people)
+        self._legs = []
+        for centre, radius in zip(self.crowd.leg_centres(0.0)[0], self.crowd.radii, strict=True):
+            leg = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            leg.position = tuple(centre)
+            circle = pymunk.Circle(leg, float(radius))
+            circle.collision_type = SOLID_TYPE
+            circle.friction = 0.6
+            circle.kind = "person"
+            self.space.add(leg, circle)
+            self._legs.append(leg)
         moment = pymunk.moment_for_box(robot.mass, (robot.length, robot.width))
         self.body = pymunk.Body(robot.mass, moment)
         self.body.position = (scene.start.x, scene.start.y)
@@ -103,11 +120,16 @@ class DockWorld:
         v, omega = self.velocity
         body, control, space, respond = self.body, self.control, self.space, self.drive.respond
         keeps_substeps = self._keeps_substeps
+        legs = self.crowd.leg_centres((self.substeps_done + np.arange(substeps + 1)) * self.dt) if self._legs else None
         for k in range(1, substeps + 1):
             v, omega = respond(v, omega, v_cmd, omega_cmd)
             angle = body.angle
             control.velocity = (v * math.cos(angle), v * math.sin(angle))
             control.angular_velocity = omega
+            if legs is not None:
+                for leg, here, there in zip(self._legs, legs[k - 1], legs[k], strict=True):
+                    leg.position = tuple(here)
+                    leg.velocity = tuple((there - here) / self.dt)
             space.step(self.dt)
             if keeps_substeps or k == substeps:
                 self._recent.append(((self.substeps_done + k) * self.dt, *self._body_pose()))

@@ -47,7 +47,7 @@ def _problems(scene) -> list[str]:
     if hits := touched(_box(start.x, start.y, start.yaw, hl, hw), AGAINST):
         problems.append(f"starts against {sorted(hits)}")
     for s in np.linspace(0.0, 1.0, 21):
-        pose = [a + s * (b - a) for a, b in zip((start.x, start.y, start.yaw), ENTRY)]
+        pose = [a + s * (b - a) for a, b in zip((start.x, start.y, start.yaw), ENTRY, strict=True)]
         if hits := touched(_box(*pose, hl, hw), CORRIDOR_MARGIN - SAGITTA) - {"target"}:
             problems.append(f"corridor at s={s:.2f} meets {sorted(hits)}")
     envelope = _box(-CART.rail_length / 2 + CART.rail_length / 2, 0.0, 0.0, CART.rail_length / 2,

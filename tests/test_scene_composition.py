@@ -140,7 +140,7 @@ def test_bad_values_name_the_key(params, key):
 
 
 def test_random_takes_objects_only():
-    with pytest.raises(ValueError, match="'random'.*valid: \\['objects'\\]"):
+    with pytest.raises(ValueError, match="'random'.*valid: \\['objects', 'people'\\]"):
         build_scene("random", CART, np.random.default_rng(0), 1.36, gap=0.2)
     scene = build_scene("random", CART, np.random.default_rng(0), 1.36,
                         objects=[{"kind": "tote", "pose": (-1.0, 1.2, 0.0), "size": (0.4, 0.4)}])
@@ -179,3 +179,17 @@ def test_a_tote_in_the_corridor_is_seen_and_collided_with():
     assert "tote" in env.unwrapped.world.contact_kinds
     front = env.unwrapped.world.pose.x + 0.30
     assert front == pytest.approx(tote_x - 0.1, abs=0.03)  # stopped against the face
+
+
+def test_the_reset_options_fix_the_whole_start_pose():
+    env = gym.make("CartDock-v0", scenario="DC", localizer=None)
+    for distance, y, yaw in [(1.36, 0.0, 0.0), (2.4, -0.12, math.radians(-18.0)), (0.8, -0.3, math.radians(25.0))]:
+        _, info = env.reset(seed=5, options={"start_distance": distance, "start_offset": (y, yaw)})
+        pose = env.unwrapped.world.pose
+        assert (pose.x, pose.y, pose.yaw) == pytest.approx((-BACK - distance, y, yaw))  # mouth at x = -0.6
+        assert info["truth"].x == pytest.approx(-BACK - distance + 0.70)  # in S, 0.70 m before the pin
+        assert env.unwrapped.episode_task.start_distance == distance
+    with pytest.raises(ValueError, match="start footprint overlaps target"):
+        env.reset(seed=5, options={"start_distance": 0.25})  # the robot's front (0.30 m ahead) in the mouth
+    with pytest.raises(ValueError, match="start footprint overlaps wall"):  # DC's wall: left, x >= -1.3
+        env.reset(seed=5, options={"start_distance": 0.8, "start_offset": (0.3, math.radians(25.0))})
