@@ -197,9 +197,9 @@ def _back_reach(cart: CartSpec, neighbours: list[tuple[Solid, Solid]]) -> float:
     return max([cart.rail_centre.x + cart.rail_length / 2, *backs])
 
 
-def _paper_solids(name: str, cart: CartSpec, composition: Composition) -> list[Solid]:
+def _paper_solids(name: str, cart: CartSpec, composition: Composition) -> tuple[list[Solid], list[Solid]]:
     """The target, the scenario's walls ``wall_gap`` beyond whatever stands on their side (and
-    behind every cart's back), the neighbours, the user's objects."""
+    behind every cart's back) and the neighbours; and the neighbours' rails alone."""
     side = composition.side
     other = "left" if side == "right" else "right"
     neighbours = composition.neighbours
@@ -219,29 +219,23 @@ def _paper_solids(name: str, cart: CartSpec, composition: Composition) -> list[S
         solids += [side_wall(cart, "left", inner["left"], back, "wall_left"),
                    side_wall(cart, "right", inner["right"], back, "wall_right"),
                    back_wall(cart, back, inner["left"], inner["right"])]
-    for rails in carts:
-        solids.extend(rails)
-    return solids + user_objects(composition)
+    neighbour_rails = [rail for rails in carts for rail in rails]
+    return solids + neighbour_rails, neighbour_rails
 
 
-def user_objects(composition: Composition) -> list[Solid]:
-    """The solids of ``objects``, owners "object0", "object1", ..."""
-    return [o.solid(f"object{k}") for k, o in enumerate(composition.objects)]
-
-
-def _check_placement(scene_solids: list[Solid], cart: CartSpec, start_footprint: np.ndarray) -> None:
-    """ValueError if a neighbour or object overlaps the target's envelope, or any solid the robot's
-    start footprint."""
+def _check_placement(solids: list[Solid], placed: list[Solid], cart: CartSpec, start_footprint: np.ndarray) -> None:
+    """ValueError if one of the ``placed`` solids (neighbours, objects) overlaps the target's envelope,
+    or any solid the robot's start footprint."""
     box = envelope(cart)
-    for solid in scene_solids:
-        if solid.owner == "target" or _key_of(solid.owner).startswith("the "):  # the scenario's own are built clear
-            continue
+    for solid in placed:
         if any(convex_overlap(part, box) for part in solid.parts):
             raise ValueError(f"scenario_params: {solid.owner} ({_key_of(solid.owner)}) overlaps the target "
                              f"cart's envelope")
-    for solid in scene_solids:
+    for solid in solids:
         if any(convex_overlap(part, start_footprint) for part in solid.parts):
-            raise ValueError(f"the robot's start footprint overlaps {solid.owner} ({_key_of(solid.owner)}); "
+            what = _key_of(solid.owner) if solid in placed else (
+                "the target cart" if solid.owner == "target" else "the scenario's own solid")
+            raise ValueError(f"the robot's start footprint overlaps {solid.owner} ({what}); "
                              f"move it or change start_distance / start_offset")
 
 
@@ -255,11 +249,9 @@ def _check_people(people, start_footprint: np.ndarray) -> None:
 
 
 def _key_of(owner: str) -> str:
-    """The scenario_params entry that made the solid of ``owner``."""
-    for prefix, key, first in (("cart", "neighbours", 2), ("object", "objects", 0)):
-        if owner.startswith(prefix) and owner[len(prefix):].isdigit():
-            return f"{key}[{int(owner[len(prefix):]) - first}]"
-    return "the target cart" if owner == "target" else "the scenario's own solid"
+    """The scenario_params entry that made the neighbour ("cart2", ...) or object ("object0", ...) ``owner``."""
+    prefix, key, first = ("cart", "neighbours", 2) if owner.startswith("cart") else ("object", "objects", 0)
+    return f"{key}[{int(owner[len(prefix):]) - first}]"
 
 
 RANDOM_ATTEMPTS = 100  # candidates drawn for one item of `random` clutter before it is left out
@@ -352,16 +344,17 @@ def build_scene(name: str, cart: CartSpec, rng: np.random.Generator, start_dista
     default_offset = _uniform_offset(rng, *bound)
     offset = default_offset if start_offset is None else _offset_pair(start_offset, cart)
     start = start_pose(cart, start_distance, offset)
-    objects = user_objects(composition)
+    objects = [o.solid(f"object{k}") for k, o in enumerate(composition.objects)]
     if name == "random":
         solids, params = _random_solids(cart, rng, keeps_clear(cart, robot, start))
-        solids += objects
+        placed: list[Solid] = []
     else:
-        solids = _paper_solids(name, cart, composition)
+        solids, placed = _paper_solids(name, cart, composition)
         params = {"gap": composition.gap, "wall_gap": composition.wall_gap, "cart_gap": composition.cart_gap,
                   "side": composition.side}
+    solids, placed = solids + objects, placed + objects
     params["start_offset"] = offset
-    _check_placement(solids, cart, footprint(robot, start))
+    _check_placement(solids, placed, cart, footprint(robot, start))
     _check_people(composition.people, footprint(robot, start))
     return Scene(name, cart, tuple(solids), start, params, composition.people)
 
