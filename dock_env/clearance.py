@@ -54,8 +54,18 @@ def _normals(polygon: np.ndarray) -> np.ndarray:
     return np.stack([edges[:, 1], -edges[:, 0]], axis=1)
 
 
+def box_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """The distance between the bounding boxes of two point sets: a lower bound of their distance."""
+    low_a, high_a, low_b, high_b = a.min(axis=0), a.max(axis=0), b.min(axis=0), b.max(axis=0)
+    gap = np.maximum(np.maximum(low_a - high_b, low_b - high_a), 0.0)
+    return float(np.hypot(gap[0], gap[1]))
+
+
 def convex_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """True if the convex polygons ``a`` and ``b`` overlap or touch (separating axis theorem)."""
+    """True if the convex polygons ``a`` and ``b`` overlap or touch (separating axis theorem; disjoint
+    bounding boxes settle it first)."""
+    if box_gap(a, b) > 0.0:
+        return False
     axes = np.concatenate([_normals(a), _normals(b)]).T  # (2, Ka + Kb)
     pa, pb = a @ axes, b @ axes
     return bool(np.all((pa.max(axis=0) >= pb.min(axis=0)) & (pb.max(axis=0) >= pa.min(axis=0))))
@@ -87,6 +97,7 @@ def circle_overlap(centre, radius: float, polygon: np.ndarray) -> bool:
     return bool(np.all(side >= 0) or np.all(side <= 0)) or _vertex_edge_distance(c[None, :], polygon) <= radius
 
 
-def solid_distance(parts, polygon: np.ndarray) -> float:
-    """The distance between a union of convex ``parts`` and the convex ``polygon``."""
-    return min(convex_distance(part, polygon) for part in parts)
+def farther_than(parts, polygon: np.ndarray, distance: float) -> bool:
+    """True if every one of the convex ``parts`` is at least ``distance`` from the convex ``polygon``
+    (bounding boxes that far apart settle a part without the exact distance)."""
+    return all(box_gap(part, polygon) >= distance or convex_distance(part, polygon) >= distance for part in parts)

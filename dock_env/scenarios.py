@@ -87,8 +87,8 @@ from dock_env.clearance import (
     convex_overlap,
     corridor,
     envelope,
+    farther_than,
     footprint,
-    solid_distance,
 )
 from dock_env.composition import PALLET_THICKNESS, SIDES, Composition, Neighbour, read_composition
 from dock_env.geometry import Pose2D, compose, inverse
@@ -263,7 +263,7 @@ def keeps_clear(cart: CartSpec, robot: RobotSpec, start: Pose2D):
     lane, box = corridor(cart, robot, start), envelope(cart)
 
     def clear(solid: Solid) -> bool:
-        return (solid_distance(solid.parts, lane) >= CORRIDOR_MARGIN
+        return (farther_than(solid.parts, lane, CORRIDOR_MARGIN)
                 and not any(convex_overlap(part, box) for part in solid.parts))
     return clear
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from dock_env.clearance import circle_overlap, convex_distance, convex_overlap, corridor
+from dock_env.clearance import box_gap, circle_overlap, convex_distance, convex_overlap, corridor, farther_than
 from dock_env.geometry import Pose2D
 from dock_env.raycast import cast_circles
 from dock_env.specs import CartSpec, RobotSpec
@@ -22,6 +22,15 @@ def test_convex_distance_of_two_unit_squares(shift, distance):
     assert convex_distance(SQUARE, other) == pytest.approx(distance)
     assert convex_distance(other[::-1], SQUARE) == pytest.approx(distance)  # either orientation
     assert convex_overlap(SQUARE, other) == (distance == 0.0)
+
+
+def test_box_gap_bounds_the_distance_and_farther_than_agrees_with_it():
+    half = math.sqrt(0.5)
+    diamond = np.array([(0.0, -half), (half, 0.0), (0.0, half), (-half, 0.0)]) + (2.0 + half, 2.0 + half)
+    assert box_gap(SQUARE, diamond) == pytest.approx(math.sqrt(2.0))  # boxes [0, 1]^2 and [2, 2 + 2 half]^2
+    exact = (2.0 + half) / math.sqrt(2.0)  # corner (1, 1) to the diamond's edge on x + y = 4 + half
+    assert convex_distance(SQUARE, diamond) == pytest.approx(exact) and exact >= box_gap(SQUARE, diamond)
+    assert farther_than([diamond], SQUARE, exact - 1e-9) and not farther_than([diamond], SQUARE, exact + 1e-9)
 
 
 def test_a_turned_square_is_as_far_as_its_corner():
