@@ -72,7 +72,8 @@ then 0.10 m from every solid. The main stream of the seed decides which items ex
 main one, by rejection: the first of ``RANDOM_ATTEMPTS`` (100) candidates that is clear, or
 none. The scene is a function of the seed and the start (``start_distance``, ``start_offset``):
 another start changes an item only where it changes which of the item's candidates is the first
-clear one, and never the others.
+clear one, and never the others. Objects and people a user adds to `random` stand where they are
+put (only the rule on the target's envelope and the start applies to them).
 """
 
 from __future__ import annotations
