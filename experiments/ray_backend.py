@@ -51,8 +51,10 @@ def ray_session(address: str | None, num_cpus: int) -> Iterator:
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
-        ray.init(num_cpus=num_cpus, object_store_memory=OBJECT_STORE_BYTES, include_dashboard=False,
-                 log_to_driver=False)
+        # "local": a new instance of this process's own, never one found on the machine (another
+        # study's, a test worker's, a `ray start` without --address given): that needs --address
+        ray.init(address="local", num_cpus=num_cpus, object_store_memory=OBJECT_STORE_BYTES,
+                 include_dashboard=False, log_to_driver=False)
     try:
         yield ray
     finally:
