@@ -148,6 +148,12 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robustness(args: argparse.Namespace) -> int:
+    from experiments.robustness_cli import run_command
+
+    return run_command(args)
+
+
 def _report(args: argparse.Namespace) -> int:
     from experiments.report import write_report
 
@@ -228,6 +234,8 @@ EPILOG = """what each command writes (DIR is its --out):
              figures/realism_success.png, figures/realism_errors.png
   sweep      the same files for a grid of starts and methods, envelope.json, envelope.md and
              figures/envelope_*.png (success maps over y and yaw, success vs distance, error maps)
+  robustness DIR/robustness.json, robustness.md, robustness_failures.csv, figures/robustness_success.png,
+             report.html and the trial files: families of hard trials (experiments/robustness.py) x methods
   train      DIR/model.zip, model.json, train.json, logs/, eval/, best/, checkpoints/
   bench      DIR/bench.json (--sweep: DIR/bench_sweep.json, local pool vs Ray)
   report     DIR/report.html and DIR/report.md, rebuilt from the folder's results
@@ -235,7 +243,7 @@ EPILOG = """what each command writes (DIR is its --out):
   record     BAG/, a ROS 2 bag (MCAP): scans, odometry, TF, estimates, beliefs, commands
   replay     DIR/estimates.csv, beliefs.csv, replay.png, replay.json and bag/ (the input plus /replay/*)
 
-paper, filters, learned, realism and sweep resume: re-running the same command skips the trials saved in DIR
+paper, filters, learned, realism, sweep and robustness resume: re-running the same command skips the trials saved in DIR
 (Ctrl-C keeps them); a DIR made with other settings is refused unless --force starts it over.
 
 examples:
@@ -375,6 +383,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     from experiments.training import add_train_arguments
 
+    from experiments.robustness_cli import add_parser as add_robustness
+
+    add_robustness(sub).set_defaults(func=_robustness)
+
     train = sub.add_parser("train", help="train a stable-baselines3 docking policy (PPO or SAC)")
     add_train_arguments(train)
     train.set_defaults(func=_train)
@@ -442,7 +454,7 @@ def _interrupted_text(args: argparse.Namespace | None, exc: KeyboardInterrupt) -
     message = getattr(exc, "message", None)  # a protocol.StudyInterrupted knows what it saved
     if message:
         return message
-    if args is not None and args.command in ("paper", "filters", "learned", "realism", "sweep"):
+    if args is not None and args.command in ("paper", "filters", "learned", "realism", "sweep", "robustness"):
         from experiments.paper import saved_trials
 
         saved, total = saved_trials(args.out)

@@ -1,0 +1,233 @@
+"""The robustness suite (``cartdock robustness``): docking beyond the paper's protocol, family by family.
+
+The paper starts every trial 1.36 m before the mouth with +-50 mm / +-10 deg (V-A). A factory
+does not: each *family* below changes one thing a robot meets there, draws every trial's value of
+it from a seed, and runs every method on the same draws (paired). Unless a family says otherwise
+a trial starts 1.36 m before the mouth of a DC bay (a wall on one side, an identical cart 0.10 m
+away on the other, the paper's hardest scene), its start offset (y, yaw) uniform in +-50 mm x
++-10 deg (the paper's SLAM accuracy), with the default sensors, drive and cart.
+
+===================== ======================================= ================================ =========================================== ===========================================
+family                what varies                             range                            why it is hard                              source of the range
+===================== ======================================= ================================ =========================================== ===========================================
+``start_distance``    start distance to the mouth             0.8 - 2.5 m                      far: fewer points per rail, the neighbour   the issue (0.8 - 2.5 m); 0.8 m leaves the
+                                                                                               seen as well as the target; near: 0.7 m     robot 0.7 m to S
+                                                                                               to correct 10 deg
+``start_offset``      lateral and yaw start offset            +-150 mm x +-20 deg              the target off the axis, the neighbour      the issue (+-150 mm / +-20 deg): a SLAM
+                                                                                               nearer the line of sight; 1.26 m to turn    hand-over three times the paper's
+``decoy_range``       DC from afar: distance, offset and      1.8 - 2.5 m, +-100 mm x +-15     the identical neighbour 0.5 - 0.8 m aside   the issue's held-out case (2.0 m, 100 mm,
+                      the neighbour's gap and side            deg, gap 0.05 - 0.40 m           is as visible as the target                 15 deg; gaps 0.05 - 0.40 m)
+``tight_walls``       TW bay gap (walls left, right, back)    0.02 - 0.10 m                    walls parallel to the rails and close: they the paper's "no more than 100 mm" down to
+                                                                                               merge with the rails' outer faces           a hand's width
+``wall_gap``          SW: the wall's gap and side             0.05 - 0.40 m                    at 0.30 m the wall and the near rail form a the issue's gap range for decoys
+                                                                                               line pair one rail gap apart: a false cart
+``clutter``           the ``random`` scene (0-3 walls, 0-4    its own draws; start +-100 mm x  L-pallets and walls form rail-like line     `dock_env.scenarios` (``random``)
+                      L-pallets, maybe a neighbour cart)      +-20 deg                         pairs anywhere
+``noisy_lidar``       range noise sigma = a + b r, dropout    a 5 - 10 mm, b 0.2 - 0.5 %,      wider lines, fewer points per rail          the issue (sigma 10 mm, 8 % dropouts)
+                                                              dropout 2 - 8 %
+``coarse_lidar``      beams per revolution of each unit       200 - 400 (1.8 - 0.9 deg)        few points per rail at range: short Hough   cheaper units (an RPLiDAR A1 has ~1 deg
+                                                                                               segments                                    at 5.5 Hz); the default A2 has 800
+``short_range``       the lidars' maximum range, start        2.0 - 3.0 m; 1.36 - 2.0 m        the far ends of the rails out of range at   the localizers' ``far_ends_out`` case
+                      distance                                                                 the start                                   (range 2.0 m)
+``worn_drive``        odometry scale error (per episode,      sigma 3 %; lag 0.05 - 0.20 s;    the prior and the EKF carried by odometry   the issue (3 % scale error, 0.15 s lag);
+                      Gaussian), motor lag, acceleration      accel 0.25 - 0.50 m/s^2          drift; the drive answers late               accel down to half the default
+``cart_dims``         the cart: rail gap, rail length, leg    0.40 - 0.50 m, 0.8 - 1.6 m,      other line-pair spacings and lengths (the   carts of other makes; 0.40 m leaves the
+                      length (the neighbour alike)            0.08 - 0.20 m                    localizers read the env's cart spec)        0.35 m robot 25 mm a side
+``rotating_lidar``    the paper's sensing: rotating A2 scans  profile ``skew`` + mixed pixels, skewed scans (10 Hz sweeps half a turn   `dock_env.realism` ``paper`` (the paper's
+                      (profile ``skew``), mixed pixels,       incidence, mount errors; start   apart), mixed pixels at depth jumps, mount  robot) at 10 Hz control: the shipped
+                      incidence effects, mount errors         1.36 - 2.0 m                     errors                                      learned policy refuses the 5 Hz loop
+===================== ======================================= ================================ =========================================== ===========================================
+
+Seeds. Trial k of family F draws its parameters from ``SeedSequence(base_seed, spawn_key=(crc32
+("robustness"), crc32(F), k))`` and runs with the env seed `experiments.protocol.trial_seed` of
+(condition "robustness", F, k): both depend on nothing else, so every method, backend and worker
+count sees the same trials.
+
+Methods (labels ``LOCALIZER/CONTROLLER[+FILTER]`` as in `experiments.sweep`): ``gr/pid``,
+``gr/pid+ekf``, ``gr/ppo`` (the shipped learned policy, fed GR's estimates) and ``cl/pid``. The
+suite runs with the navigation prior (`TrialSpec.prior`): the localization stage hands every
+localizer that takes one (GR and CL both do: ``estimate(points, prior=...)``) the navigation
+stack's expected cart pose, then its own track of it; ``prior=False`` runs the paper's
+prior-free localizers.
+
+Outcomes, metrics and the figure are in `experiments.robustness_summary`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dock_env.lidar_presets import sensor_profile
+from experiments import env_overrides
+from experiments.protocol import DEFAULT_START_DISTANCE, TrialSpec, _check_choices, name_key, trial_seed
+from experiments.sweep import split_method
+
+CONDITION = "robustness"
+METHODS = ("gr/pid", "gr/pid+ekf", "gr/ppo", "cl/pid")
+DEFAULT_N = 16  # trials per family: the whole suite in about 10 minutes on 2 jobs here
+QUICK_N = 2  # trials per family with --quick (CI)
+PAPER_OFFSET = (0.05, math.radians(10.0))  # (y m, yaw rad) bounds of the paper's start offsets
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One trial's parameters: scenario, start and what it changes in the env."""
+
+    scenario: str
+    start_y: float  # m
+    start_yaw: float  # rad
+    start_distance: float = DEFAULT_START_DISTANCE  # m
+    overrides: dict | None = None  # `experiments.env_overrides.encode` keyword groups
+    profile: str = "ideal"
+
+
+def _offset(rng: np.random.Generator, bounds: tuple[float, float] = PAPER_OFFSET) -> tuple[float, float]:
+    y_max, yaw_max = bounds
+    return float(rng.uniform(-y_max, y_max)), float(rng.uniform(-yaw_max, yaw_max))
+
+
+def _side(rng: np.random.Generator) -> str:
+    return str(rng.choice(("left", "right")))
+
+
+def _start_distance(rng):
+    return Draw("DC", *_offset(rng), start_distance=float(rng.uniform(0.8, 2.5)))
+
+
+def _start_offset(rng):
+    return Draw("DC", *_offset(rng, (0.15, math.radians(20.0))))
+
+
+def _decoy_range(rng):
+    y, yaw = _offset(rng, (0.10, math.radians(15.0)))
+    return Draw("DC", y, yaw, float(rng.uniform(1.8, 2.5)),
+                {"scenario_params": {"gap": float(rng.uniform(0.05, 0.40)), "side": _side(rng)}})
+
+
+def _tight_walls(rng):
+    return Draw("TW", *_offset(rng), overrides={"scenario_params": {"gap": float(rng.uniform(0.02, 0.10))}})
+
+
+def _wall_gap(rng):
+    return Draw("SW", *_offset(rng), overrides={"scenario_params": {"gap": float(rng.uniform(0.05, 0.40)),
+                                                                    "side": _side(rng)}})
+
+
+def _clutter(rng):
+    return Draw("random", *_offset(rng, (0.10, math.radians(20.0))))
+
+
+def _noisy_lidar(rng):
+    lidar = {"range_sigma": float(rng.uniform(0.005, 0.010)), "range_sigma_per_m": float(rng.uniform(0.002, 0.005)),
+             "dropout": float(rng.uniform(0.02, 0.08))}
+    return Draw("DC", *_offset(rng), overrides={"lidar": lidar})
+
+
+def _coarse_lidar(rng):
+    return Draw("DC", *_offset(rng), overrides={"lidar": {"n_beams": int(rng.integers(200, 401))}})
+
+
+def _short_range(rng):
+    y, yaw = _offset(rng)
+    return Draw("DC", y, yaw, float(rng.uniform(1.36, 2.0)), {"lidar": {"range_max": float(rng.uniform(2.0, 3.0))}})
+
+
+WORN_ODOM_SCALE_SIGMA = 0.03  # the issue's 3 % odometry scale error, as one sigma of the per-episode scale
+
+
+def _worn_drive(rng):
+    robot = {"odom_scale_sigma": WORN_ODOM_SCALE_SIGMA, "motor_lag": float(rng.uniform(0.05, 0.20)),
+             "accel_max": float(rng.uniform(0.25, 0.50))}
+    return Draw("DC", *_offset(rng), overrides={"robot": robot})
+
+
+def _cart_dims(rng):
+    cart = {"rail_gap": float(rng.uniform(0.40, 0.50)), "rail_length": float(rng.uniform(0.8, 1.6)),
+            "leg_length": float(rng.uniform(0.08, 0.20))}
+    return Draw("DC", *_offset(rng), overrides={"cart": cart})
+
+
+# the paper profile's sensing effects (`dock_env.lidar_presets.sensor_profile("paper")`) without its 5 Hz loop
+PAPER_SENSING = {key: getattr(sensor_profile("paper"), key) for key in (
+    "mixed_pixel_probability", "mixed_pixel_min_jump", "incidence_noise_gain", "incidence_dropout_gain",
+    "mount_sigma_xy", "mount_sigma_yaw")}
+
+
+def _rotating_lidar(rng):
+    y, yaw = _offset(rng)
+    return Draw("DC", y, yaw, float(rng.uniform(1.36, 2.0)), {"lidar": PAPER_SENSING}, profile="skew")
+
+
+@dataclass(frozen=True)
+class Family:
+    """A family of the module table: its name and how trial parameters are drawn."""
+
+    name: str
+    draw: Callable[[np.random.Generator], Draw]
+
+
+FAMILIES: dict[str, Family] = {f.name: f for f in (
+    Family("start_distance", _start_distance), Family("start_offset", _start_offset),
+    Family("decoy_range", _decoy_range), Family("tight_walls", _tight_walls), Family("wall_gap", _wall_gap),
+    Family("clutter", _clutter), Family("noisy_lidar", _noisy_lidar), Family("coarse_lidar", _coarse_lidar),
+    Family("short_range", _short_range), Family("worn_drive", _worn_drive), Family("cart_dims", _cart_dims),
+    Family("rotating_lidar", _rotating_lidar),
+)}
+
+
+def family_draws(family: str, n: int, base_seed: int = 0) -> list[Draw]:
+    """The first ``n`` draws of ``family`` (module docstring: Seeds)."""
+    _check_choices("family", [family], tuple(FAMILIES))
+    draw = FAMILIES[family].draw
+    keys = (name_key(CONDITION), name_key(family))
+    return [draw(np.random.default_rng(np.random.SeedSequence(base_seed, spawn_key=(*keys, k)))) for k in range(n)]
+
+
+def suite_trials(families: Sequence[str] = tuple(FAMILIES), methods: Sequence[str] = METHODS, n: int = DEFAULT_N,
+                 base_seed: int = 0, prior: bool = True) -> list[TrialSpec]:
+    """families x n draws x methods, as `TrialSpec` (variant = the family's name)."""
+    _check_choices("family", families, tuple(FAMILIES))
+    if not list(methods):
+        raise ValueError(f"no method given; e.g. {', '.join(METHODS)} (LOCALIZER/CONTROLLER[+FILTER])")
+    split = [split_method(m) for m in methods]
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+        raise ValueError(f"n (trials per family) must be an int >= 1, got {n!r}")
+    if not isinstance(prior, bool):
+        raise ValueError(f"prior must be a bool, got {prior!r}")
+    specs = []
+    for family in families:
+        for k, d in enumerate(family_draws(family, n, base_seed)):
+            seed = trial_seed(base_seed, CONDITION, family, k, 0)
+            text = env_overrides.encode(**(d.overrides or {}))
+            specs += [TrialSpec(CONDITION, d.scenario, loc, ctrl, k, d.start_y, d.start_yaw, 0, seed,
+                                profile=d.profile, start_distance=d.start_distance, variant=family,
+                                env_overrides=text, prior=prior)
+                      for loc, ctrl in split]
+    return specs
+
+
+def run_robustness(out: str | Path, families: Sequence[str] = tuple(FAMILIES), methods: Sequence[str] = METHODS,
+                   n: int | None = None, jobs: int = 1, base_seed: int = 0, prior: bool = True, quick: bool = False,
+                   progress: bool = True, backend: str = "local", address: str | None = None) -> dict:
+    """Run the suite into ``out`` (resuming as ``cartdock paper`` does: the manifest's fingerprint
+    covers the settings and the trial list), then write its summary, figure and report; returns
+    the summary (`experiments.robustness_summary.summarize`) with this run's timing.
+
+    ``n`` trials per family (default `DEFAULT_N`, with ``quick`` `QUICK_N`)."""
+    from experiments import report, robustness_summary
+    from experiments.paper import run_recorded
+
+    n = n if n is not None else QUICK_N if quick else DEFAULT_N
+    specs = suite_trials(families, methods, n, base_seed, prior)
+    config = {"families": list(families), "methods": list(methods), "n": n, "base_seed": base_seed,
+              "prior": prior, "quick": quick}
+    trials, timing = run_recorded(specs, out, jobs, name=CONDITION, config=config, progress=progress,
+                                  backend=backend, address=address)
+    summary = robustness_summary.write_summary(trials, specs, out, timing)
+    report.write_report(out)
+    return summary
