@@ -68,6 +68,10 @@ OUTPUTS = (
     (REALISM_CSV, "cartdock realism: success and stop errors per profile, localizer, controller, de-skew"),
     ("envelope.json", "cartdock sweep: the docking envelope per method (rates, Wilson intervals, region)"),
     ("envelope.md", "cartdock sweep: the same table in Markdown"),
+    ("robustness.json", "cartdock robustness: per family x method success (Wilson 95 %), outcomes, stop errors, "
+                        "targets"),
+    ("robustness.md", "cartdock robustness: the same tables in Markdown"),
+    ("robustness_failures.csv", "cartdock robustness: every failed trial, what it drew, its outcome and likely cause"),
 )
 
 

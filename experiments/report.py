@@ -555,6 +555,28 @@ def _envelope(doc: _Doc, results: Path) -> None:
     doc.table(*envelope_table(summary))
 
 
+def _robustness(doc: _Doc, results: Path) -> None:
+    """The robustness suite's tables (``robustness.json``, `experiments.robustness_summary`), if any."""
+    path = results / "robustness.json"
+    if not path.is_file():
+        return
+    from experiments import robustness_summary as rs
+
+    summary = _read_json(path)
+    doc.h(2, "Robustness suite")
+    doc.p("Families of hard trials beyond the paper's protocol (experiments/robustness.py documents each); success "
+          f"with Wilson 95 % intervals, collisions and wrong-target stops; navigation prior "
+          f"{'on' if summary.get('prior') else 'off'}.")
+    doc.ul(rs.targets_text(summary))
+    doc.table(*rs.table(summary))
+    figure = results / "figures" / rs.FIGURE
+    if figure.is_file():
+        doc.img(figure, f"figures/{rs.FIGURE}", "Success per family and method, Wilson 95 % intervals; the top row "
+                "pools every family.")
+    doc.h(3, "Stop errors")
+    doc.table(*rs.error_table(summary))
+
+
 def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
     """The report of ``results_dir`` as (HTML text, Markdown text), without writing anything.
 
@@ -569,6 +591,7 @@ def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
     doc.p("Reproduction of the docking study of Chinchilla et al. (RA-L 2025, sec. V): GR vs CL in the "
           "SC, SW, DC and TW scenarios. Errors are the robot's signed pose in the stop frame S when it stops.")
     _envelope(doc, results)
+    _robustness(doc, results)
     realism = (results / REALISM_CSV).is_file()
     shown = [_realism(doc, results)] if realism else []
     shown += [_condition(doc, results, cond, summary, figures=not realism) for cond, summary in summaries]

@@ -26,10 +26,10 @@ contact inside the corridor (success or off_tolerance: a wrong target's or a los
 `TARGETS` are the issue's: PID + GR and PID + GR + EKF succeed in >= 99 % of the suite's trials
 with no collision and no wrong-target stop; the learned policy in >= 95 %.
 
-Every failed trial is listed in ``robustness_failures.csv`` with what it drew and two hints of
-its cause from its trajectory: ``est_rate`` (the share of steps with an estimate) and
-``last_est_err_mm`` (how far the last estimate put the robot from where it truly was, in S: a
-localizer on another cart reads decimetres, a controller failure a few millimetres).
+Every failed trial is listed in ``robustness_failures.csv`` with what it drew, two measures from
+its trajectory, ``est_rate`` (the share of steps with an estimate) and ``last_est_err_mm`` (how far
+the last estimate put the robot from where it truly was, in S), and the ``cause`` they point to
+(`cause`): a first guess to start the diagnosis from, not its end.
 """
 
 from __future__ import annotations
@@ -121,6 +121,23 @@ def _est_error(trajectory: dict) -> float:
     return float(np.hypot(*(est[valid[-1]] - truth[valid[-1]]))) if len(valid) else float("nan")
 
 
+START_CONTACT_STEPS = 2  # a collision within this many steps: the robot started in or against a solid
+
+
+def cause(outcome: str, steps: int, est_rate: float, last_est_err_mm: float, gap: float) -> str:
+    """The likely cause of a failure: ``infeasible_start`` (a contact within `START_CONTACT_STEPS`),
+    ``localizer_missed`` (no estimate at all), ``localizer_wrong_target`` (the last estimate more than
+    ``gap / 2`` off), ``localizer_error`` (off by more than the 35 mm tolerance), else ``controller``
+    (it believed the right pose and still failed)."""
+    if outcome == "collision" and steps <= START_CONTACT_STEPS:
+        return "infeasible_start"
+    if est_rate == 0 or not np.isfinite(last_est_err_mm):
+        return "localizer_missed"
+    if last_est_err_mm > 1000 * gap / 2:
+        return "localizer_wrong_target"
+    return "localizer_error" if last_est_err_mm > 1000 * TaskSpec().tol_y else "controller"
+
+
 def failures(trials: pd.DataFrame, specs: Sequence[TrialSpec], out: str | Path) -> pd.DataFrame:
     """One row per failed trial: what it drew, its outcome and the hints of the module docstring."""
     df = _with_outcomes(trials, specs)
@@ -130,9 +147,12 @@ def failures(trials: pd.DataFrame, specs: Sequence[TrialSpec], out: str | Path) 
     failed["last_est_err_mm"] = [
         _est_error(json.loads((Path(out) / TRIALS_DIR / f"{t}.json").read_text())["trajectory"])
         for t in failed["trial_id"]]
+    failed["cause"] = [cause(o, s, r, e, rail_gap(by_id[t])) for o, s, r, e, t in
+                       zip(failed["outcome"], failed["steps"], failed["est_rate"], failed["last_est_err_mm"],
+                           failed["trial_id"], strict=True)]
     columns = ["trial_id", "family", "method", "outcome", "scenario", "start_distance_m", "start_y_mm",
                "start_yaw_deg", "seed", "profile", "env_overrides", "final_phase", "steps", "x_err_mm", "y_err_mm",
-               "yaw_err_deg", "est_rate", "last_est_err_mm"]
+               "yaw_err_deg", "est_rate", "last_est_err_mm", "cause"]
     return failed[columns].reset_index(drop=True)
 
 
@@ -203,9 +223,9 @@ def success_figure(summary: dict):
         high = np.array([100 * c["wilson_high"] for c in cells if c])
         ax.errorbar(rate, y, xerr=[np.maximum(rate - low, 0), np.maximum(high - rate, 0)], fmt=marker, color=colour, ms=5, capsize=2, lw=1.2,
                     label=method)
-    for threshold, style in ((99, "--"), (95, ":")):
+    for threshold, style, align in ((99, "--", "left"), (95, ":", "right")):
         ax.axvline(threshold, color="0.4", ls=style, lw=1)
-        ax.text(threshold, -0.9, f"{threshold} %", ha="center", va="bottom", fontsize=7, color="0.3")
+        ax.text(threshold, -0.75, f" {threshold} % ", ha=align, va="center", fontsize=7, color="0.3")
     n = summary["cells"][methods[0]]["all"]["n"] // max(1, len(summary["families"]))
     ax.set_yticks(range(len(families)), [f"all ({len(summary['families'])} families)", *families[1:]], fontsize=8)
     ax.axhline(0.5, color="0.7", lw=0.8)
