@@ -16,7 +16,8 @@ key                       meaning
 ``lidar``                 `LidarSpec` fields applied on top, e.g. ``{"n_beams": 360}``
 ``mount_preset``          a `dock_env.lidar_presets.mount_preset` name, placed on the trial's robot
 ``task``                  `TaskSpec` fields, e.g. ``{"stop_distance": 0.5}``
-``scenario_params``       the scenario builder's parameters (`dock_env.scenarios.build_scene`)
+``scenario_params``       the scenario builder's parameters (`dock_env.scenarios.build_scene`); a
+                          neighbour's ``cart`` is given as a dict of `CartSpec` fields
 ========================= ===================================================================
 
 Order: the lidar starts from the preset (else the condition's lidar), then takes the ``lidar``
@@ -109,4 +110,22 @@ def env_kwargs(text: str, lidar: LidarSpec) -> dict:
     lidar = replace(lidar, **overrides.get("lidar", {}))
     if "mount_preset" in overrides:
         lidar = replace(lidar, mounts=mount_preset(overrides["mount_preset"], specs["robot"]))
-    return {**specs, "lidar": lidar, "scenario_params": dict(overrides.get("scenario_params", {}))}
+    return {**specs, "lidar": lidar, "scenario_params": _scene_params(overrides.get("scenario_params", {}))}
+
+
+def _scene_params(params: dict) -> dict:
+    """``params`` with each neighbour's ``cart`` dict (JSON has no CartSpec) made a `CartSpec`."""
+    params = dict(params)
+    neighbours = params.get("neighbours")
+    if isinstance(neighbours, tuple):
+        params["neighbours"] = tuple({**n, "cart": _cart(n["cart"], k)} if isinstance(n, dict) and
+                                     isinstance(n.get("cart"), dict) else n for k, n in enumerate(neighbours))
+    return params
+
+
+def _cart(fields_: dict, k: int) -> CartSpec:
+    bad = sorted(set(fields_) - {f.name for f in fields(CartSpec)})
+    if bad:
+        raise ValueError(f"unknown CartSpec field(s) {bad} in scenario_params neighbours[{k}].cart; "
+                         f"valid: {', '.join(f.name for f in fields(CartSpec))}")
+    return CartSpec(**fields_)

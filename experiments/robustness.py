@@ -62,7 +62,10 @@ from pathlib import Path
 
 import numpy as np
 
+from dock_env.composition import PALLET_THICKNESS
 from dock_env.lidar_presets import sensor_profile
+from dock_env.scenarios import build_scene
+from dock_env.specs import CartSpec, LidarSpec
 from experiments import env_overrides
 from experiments.protocol import DEFAULT_START_DISTANCE, TrialSpec, _check_choices, name_key, trial_seed
 from experiments.sweep import split_method
@@ -163,6 +166,78 @@ def _rotating_lidar(rng):
     return Draw("DC", y, yaw, float(rng.uniform(1.36, 2.0)), {"lidar": PAPER_SENSING}, profile="skew")
 
 
+def _decoys_both(rng):
+    y, yaw = _offset(rng, (0.10, math.radians(15.0)))
+    neighbours = [{"side": side, "gap": float(rng.uniform(0.05, 0.40))} for side in ("left", "right")]
+    return Draw("SC", y, yaw, float(rng.uniform(1.36, 2.5)), {"scenario_params": {"neighbours": neighbours}})
+
+
+OTHER_CART = {"rail_gap": (0.40, 0.50), "rail_length": (0.8, 1.6), "leg_length": (0.08, 0.20)}  # m, ranges
+
+
+def _decoy_moved(rng):
+    y, yaw = _offset(rng, (0.10, math.radians(15.0)))
+    side = _side(rng)
+    neighbour = {"side": side, "gap": float(rng.uniform(0.05, 0.40)),
+                 "offset": (float(rng.uniform(-0.4, 0.4)), 0.0, float(rng.uniform(-1, 1) * math.radians(10.0)))}
+    if rng.random() < 0.5:
+        neighbour["cart"] = {key: float(rng.uniform(*bounds)) for key, bounds in OTHER_CART.items()}
+    return Draw("DC", y, yaw, float(rng.uniform(1.36, 2.5)),
+                {"scenario_params": {"side": side, "neighbours": [neighbour]}})
+
+
+CORRIDOR_CLEARANCE = (0.25, 0.35)  # m from the rails' centre line to an occluder's nearest point
+
+
+def _beside_corridor(rng, side: float, x: float, size: tuple[float, float], yaw: float) -> dict:
+    """A tote ``size`` turned by ``yaw`` at ``x`` whose nearest point lies CORRIDOR_CLEARANCE from the axis."""
+    half_y = 0.5 * (size[0] * abs(math.sin(yaw)) + size[1] * abs(math.cos(yaw)))
+    centre = side * (float(rng.uniform(*CORRIDOR_CLEARANCE)) + half_y)
+    return {"kind": "tote", "pose": (x, centre, yaw), "size": size}
+
+
+def _occlusion(rng):
+    """DC, the occluder on the neighbour's side (the wall on the other reaches past the mouth)."""
+    mouth = -CartSpec().rail_length / 2
+    neighbour_side = _side(rng)
+    side = 1.0 if neighbour_side == "left" else -1.0
+    if rng.random() < 0.5:  # a tote by one side of the mouth
+        objects = [_beside_corridor(rng, side, mouth - float(rng.uniform(0.35, 0.6)), (0.6, 0.4),
+                                    float(rng.uniform(-1, 1) * math.radians(20.0)))]
+    else:  # a person standing there: two feet 0.15 - 0.25 m apart along the axis
+        x, step = mouth - float(rng.uniform(0.25, 0.7)), float(rng.uniform(0.15, 0.25))
+        first = _beside_corridor(rng, side, x, (0.12, 0.12), 0.0)
+        second = {**first, "pose": (x - step, first["pose"][1], 0.0)}
+        objects = [first, second]
+    return Draw("DC", *_offset(rng), overrides={"scenario_params": {"side": neighbour_side, "objects": objects}})
+
+
+def _pallet(x0: float, side: float, face: float, length: float, leg: float, leg_out: bool) -> dict:
+    """An L-pallet whose bar (along the axis, x in [x0, x0 + length]) has its corridor-side face ``face``
+    from the axis on ``side``, its leg pointing out of (``leg_out``) or into the corridor
+    (`dock_env.scene.l_solid`: the bar along the pose's x, the leg along its y)."""
+    thick = PALLET_THICKNESS
+    if (side > 0) == leg_out:  # leg along +y: the pose unturned, its corner on the bar's lower face
+        pose = (x0, face if side > 0 else -face - thick, 0.0)
+    else:  # leg along -y: turned by pi, its corner at the bar's far end, upper face
+        pose = (x0 + length, face + thick if side > 0 else -face, math.pi)
+    return {"kind": "pallet", "pose": pose, "size": (length, leg), "thickness": thick}
+
+
+def _pallet_bay(rng):
+    cart = CartSpec()
+    y, yaw = _offset(rng)
+    faces = {1.0: cart.half_width + 0.10, -1.0: cart.half_width + 0.10}  # the TW walls' inner faces
+    objects = []
+    for _ in range(int(rng.integers(2, 5))):
+        side = float(rng.choice((-1.0, 1.0)))
+        face = faces[side] + cart.rail_gap + float(rng.uniform(-0.01, 0.01))
+        objects.append(_pallet(cart.mouth_x - float(rng.uniform(0.9, 2.4)), side, face, float(rng.uniform(0.6, 1.2)),
+                               float(rng.uniform(0.1, 0.3)), bool(rng.random() < 0.5)))
+        faces[side] = face + PALLET_THICKNESS
+    return Draw("TW", y, yaw, float(rng.uniform(1.0, 2.0)), {"scenario_params": {"objects": objects}})
+
+
 @dataclass(frozen=True)
 class Family:
     """A family of the module table: its name and how trial parameters are drawn."""
@@ -176,16 +251,35 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("decoy_range", _decoy_range), Family("tight_walls", _tight_walls), Family("wall_gap", _wall_gap),
     Family("clutter", _clutter), Family("noisy_lidar", _noisy_lidar), Family("coarse_lidar", _coarse_lidar),
     Family("short_range", _short_range), Family("worn_drive", _worn_drive), Family("cart_dims", _cart_dims),
-    Family("rotating_lidar", _rotating_lidar),
+    Family("rotating_lidar", _rotating_lidar), Family("decoys_both", _decoys_both),
+    Family("decoy_moved", _decoy_moved), Family("occlusion", _occlusion), Family("pallet_bay", _pallet_bay),
 )}
 
 
 def family_draws(family: str, n: int, base_seed: int = 0) -> list[Draw]:
     """The first ``n`` draws of ``family`` (module docstring: Seeds)."""
     _check_choices("family", [family], tuple(FAMILIES))
-    draw = FAMILIES[family].draw
     keys = (name_key(CONDITION), name_key(family))
-    return [draw(np.random.default_rng(np.random.SeedSequence(base_seed, spawn_key=(*keys, k)))) for k in range(n)]
+    return [_feasible_draw(family, np.random.default_rng(np.random.SeedSequence(base_seed, spawn_key=(*keys, k))))
+            for k in range(n)]
+
+
+MAX_REDRAWS = 50
+
+
+def _feasible_draw(family: str, rng: np.random.Generator) -> Draw:
+    """The family's first draw from ``rng`` whose scene can be built (a neighbour turned into the
+    target's envelope or a solid over the robot's start is redrawn, from the same stream)."""
+    for _ in range(MAX_REDRAWS):
+        d = FAMILIES[family].draw(rng)
+        specs = env_overrides.env_kwargs(env_overrides.encode(**(d.overrides or {})), LidarSpec())
+        try:
+            build_scene(d.scenario, specs["cart"], np.random.default_rng(0), d.start_distance,
+                        start_offset=(d.start_y, d.start_yaw), robot=specs["robot"], **specs["scenario_params"])
+        except ValueError:
+            continue
+        return d
+    raise RuntimeError(f"family {family!r}: no buildable scene in {MAX_REDRAWS} draws")
 
 
 def suite_trials(families: Sequence[str] = tuple(FAMILIES), methods: Sequence[str] = METHODS, n: int = DEFAULT_N,
