@@ -231,7 +231,7 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
     u, v = q[:, 0], q[:, 1]
     outward = np.abs(v)
     leg = ((u >= -half_l - search) & (u <= half_l - search)
-           & (outward >= half + band) & (outward <= half + leg_length + band))
+           & (outward >= half + band) & (outward <= half + leg_length - band))
     u_leg, v_leg = u[leg], v[leg]
     if len(u_leg) < min_points:
         return False, 0.0, 0.0, 0.0, False, False
