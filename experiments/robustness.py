@@ -36,7 +36,27 @@ family                what varies                             range             
 ``rotating_lidar``    the paper's sensing: rotating A2 scans  profile ``skew`` + mixed pixels, skewed scans (10 Hz sweeps half a turn   `dock_env.realism` ``paper`` (the paper's
                       (profile ``skew``), mixed pixels,       incidence, mount errors; start   apart), mixed pixels at depth jumps, mount  robot) at 10 Hz control: the shipped
                       incidence effects, mount errors         1.36 - 2.0 m                     errors                                      learned policy refuses the 5 Hz loop
+``decoys_both``       identical carts on both sides: each     gaps 0.05 - 0.40 m each; 1.36 -  two decoys, one either side, each 0.5 - 0.8  the issue (decoys on either or both sides)
+                      one's gap; start distance and offset    2.5 m; +-100 mm x +-15 deg       m aside
+``decoy_moved``       DC's neighbour shifted along the rails, gap 0.05 - 0.40 m, shift +-0.4   its rails no longer line up with the        the issue (shifted, rotated neighbours of
+                      turned, half the time of another make;  m, turn +-10 deg; other cart as  target's: it can look nearer, or more like  other dimensions); redrawn when it would
+                      start distance and offset               ``cart_dims``; 1.36 - 2.5 m      the expected pose                           turn into the target's envelope
+``occlusion``         a 0.6 x 0.4 m tote (turned +-20 deg) or from 0.25 - 0.35 m beside the    one leg and the near end of one rail hidden the localizers' ``tote`` and ``legs``
+                      a standing person's feet (0.12 m, 0.15  axis, 0.25 - 0.7 m before the                                               cases, moved clear of the robot's path
+                      - 0.25 m apart) by the mouth, on the    mouth
+                      neighbour's side
+``pallet_bay``        2 - 4 L-pallets (bars 0.6 - 1.2 m, legs a rail gap (+-1 cm) beyond the    wall and pallet faces one rail gap apart:   the localizers' ``pallet_bay`` case
+                      0.1 - 0.3 m) in front of a TW bay;      wall or the previous pallet,     line pairs like a cart's rails
+                      start distance                          0.9 - 2.4 m out; 1.0 - 2.0 m
+``walking_person``    a person (`dock_env.people`) crossing   0.9 - 1.15 m before the mouth,   legs moving through the view while the      the issue (a walking person crossing the
+                      between the robot and the cart; start   1.2 - 1.5 m/s; 2.0 - 2.5 m       robot first looks                           view); timed to be out of the robot's way
+                      distance
 ===================== ======================================= ================================ =========================================== ===========================================
+
+A family's scene must be buildable (no solid over the robot's start, no neighbour or object in
+the target's envelope): a draw that is not is redrawn from the same stream (`MAX_REDRAWS`), which
+only ``decoy_moved`` needs. The ranges are the stated ones; whatever in them a method cannot do is
+a failure of that method, reported as such.
 
 Seeds. Trial k of family F draws its parameters from ``SeedSequence(base_seed, spawn_key=(crc32
 ("robustness"), crc32(F), k))`` and runs with the env seed `experiments.protocol.trial_seed` of
@@ -238,6 +258,21 @@ def _pallet_bay(rng):
     return Draw("TW", y, yaw, float(rng.uniform(1.0, 2.0)), {"scenario_params": {"objects": objects}})
 
 
+def _walking_person(rng):
+    """DC from 2.0 - 2.5 m: a person crosses between the robot and the cart, 0.9 - 1.15 m before the
+    mouth (in front of the wall's end), from beyond the neighbour to 2 m past the axis, at 1.2 -
+    1.5 m/s: they are in the robot's view while it first looks, and out of its way (about 1.5 s
+    at most) long before its front gets there (2.5 s or more)."""
+    mouth = -CartSpec().rail_length / 2
+    neighbour_side = _side(rng)
+    sign = 1.0 if neighbour_side == "left" else -1.0
+    x = mouth - float(rng.uniform(0.9, 1.15))
+    person = {"start": (x, sign * 1.0), "end": (x, -sign * 2.0), "speed": float(rng.uniform(1.2, 1.5))}
+    y, yaw = _offset(rng)
+    return Draw("DC", y, yaw, float(rng.uniform(2.0, 2.5)),
+                {"scenario_params": {"side": neighbour_side, "people": [person]}})
+
+
 @dataclass(frozen=True)
 class Family:
     """A family of the module table: its name and how trial parameters are drawn."""
@@ -253,6 +288,7 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("short_range", _short_range), Family("worn_drive", _worn_drive), Family("cart_dims", _cart_dims),
     Family("rotating_lidar", _rotating_lidar), Family("decoys_both", _decoys_both),
     Family("decoy_moved", _decoy_moved), Family("occlusion", _occlusion), Family("pallet_bay", _pallet_bay),
+    Family("walking_person", _walking_person),
 )}
 
 
