@@ -53,6 +53,26 @@ def test_decoy_stands_at_the_drawn_gap():
         env.close()
 
 
+def test_both_decoys_and_the_occluder_stand_where_drawn():
+    spec = _trials("decoys_both", 1)[0]
+    gaps = {n["side"]: n["gap"] for n in json.loads(spec.env_overrides)["scenario_params"]["neighbours"]}
+    env, _ = _reset(spec)
+    half_width = CartSpec().rail_gap / 2 + CartSpec().leg_length
+    carts = {}
+    for solid in env.unwrapped.scene.solids:
+        if solid.owner != "target" and solid.kind == "rail":
+            carts.setdefault(solid.owner, []).append(solid.outline)
+    inner = sorted(np.min(np.abs(np.vstack(o)[:, 1])) - half_width for o in carts.values())
+    assert inner == pytest.approx(sorted(gaps.values()), abs=1e-9)
+    for spec in _trials("occlusion", 4):
+        env, _ = _reset(spec)
+        objects = [s.outline for s in env.unwrapped.scene.solids if s.owner.startswith("object")]
+        assert objects
+        nearest = min(np.min(np.abs(o[:, 1])) for o in objects)
+        assert robustness.CORRIDOR_CLEARANCE[0] - 1e-9 <= nearest <= robustness.CORRIDOR_CLEARANCE[1] + 1e-9
+        assert all(np.max(o[:, 0]) < CartSpec().mouth_x for o in objects)  # in front of the mouth
+
+
 def test_start_distance_and_cart_dimensions_reach_the_env():
     spec = _trials("start_distance", 1)[0]
     _, info = _reset(spec)
@@ -165,7 +185,16 @@ def test_a_small_suite_runs_end_to_end_resumes_and_refuses_other_settings(tmp_pa
     assert main([*args[:-3], "--jobs", "1", "--no-progress", "--no-prior"]) == 2  # another study: refused
 
 
-REGRESSION_FAMILIES = ("decoy_range", "worn_drive")
+@pytest.mark.slow
+def test_the_quick_suite_runs_end_to_end(tmp_path):
+    assert main(["robustness", "--out", str(tmp_path), "--quick", "--jobs", "2", "--no-progress"]) == 0
+    summary = json.loads((tmp_path / "robustness.json").read_text())
+    assert summary["families"] == list(robustness.FAMILIES)
+    assert all(summary["cells"][m]["all"]["n"] == robustness.QUICK_N * len(robustness.FAMILIES)
+               for m in robustness.METHODS)
+
+
+REGRESSION_FAMILIES = ("decoy_range", "occlusion", "worn_drive")
 
 
 @pytest.mark.parametrize("family", REGRESSION_FAMILIES)
