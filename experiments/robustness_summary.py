@@ -27,7 +27,8 @@ contact inside the corridor (success or off_tolerance: a wrong target's or a los
 with no collision and no wrong-target stop; the learned policy in >= 95 %.
 
 Every failed trial is listed in ``robustness_failures.csv`` with what it drew, two measures from
-its trajectory, ``est_rate`` (the share of steps with an estimate) and ``last_est_err_mm`` (how far
+its trajectory, ``est_rate`` (the share of steps with an estimate), ``late_est_rate`` (the same over
+the last second) and ``late_est_err_mm`` (how far
 the last estimate put the robot from where it truly was, in S), and the ``cause`` they point to
 (`cause`): a first guess to start the diagnosis from, not its end.
 """
@@ -113,29 +114,34 @@ def summarize(trials: pd.DataFrame, specs: Sequence[TrialSpec]) -> dict:
             "prior": bool(specs[0].prior) if specs else None}
 
 
-def _est_error(trajectory: dict) -> float:
-    """|estimate - truth| of the robot in S at the last step with an estimate, mm (NaN: none)."""
-    est = np.c_[trajectory["est_x_mm"], trajectory["est_y_mm"]].astype(float)
-    truth = np.c_[trajectory["x_mm"], trajectory["y_mm"]].astype(float)
-    valid = np.flatnonzero(np.isfinite(est[:, 0]))
-    return float(np.hypot(*(est[valid[-1]] - truth[valid[-1]]))) if len(valid) else float("nan")
+LATE_STEPS = 10  # the last second at 10 Hz: the estimates the robot stopped on
+
+
+def _late_estimates(trajectory: dict) -> tuple[float, float]:
+    """(share of the last `LATE_STEPS` steps with an estimate, the largest |estimate - truth| of the
+    robot in S among them, mm; NaN: none): what the controller last acted on."""
+    est = np.c_[trajectory["est_x_mm"], trajectory["est_y_mm"]].astype(float)[-LATE_STEPS:]
+    truth = np.c_[trajectory["x_mm"], trajectory["y_mm"]].astype(float)[-LATE_STEPS:]
+    valid = np.isfinite(est[:, 0])
+    error = float(np.max(np.hypot(*(est[valid] - truth[valid]).T))) if valid.any() else float("nan")
+    return float(valid.mean()), error
 
 
 START_CONTACT_STEPS = 2  # a collision within this many steps: the robot started in or against a solid
 
 
-def cause(outcome: str, steps: int, est_rate: float, last_est_err_mm: float, gap: float) -> str:
+def cause(outcome: str, steps: int, late_est_rate: float, late_est_err_mm: float, gap: float) -> str:
     """The likely cause of a failure: ``infeasible_start`` (a contact within `START_CONTACT_STEPS`),
-    ``localizer_missed`` (no estimate at all), ``localizer_wrong_target`` (the last estimate more than
-    ``gap / 2`` off), ``localizer_error`` (off by more than the 35 mm tolerance), else ``controller``
+    ``localizer_missed`` (estimates in under half of the last `LATE_STEPS` steps: the controller
+    stopped or drove blind), ``localizer_wrong_target`` (a late estimate more than ``gap / 2`` off), ``localizer_error`` (off by more than the 35 mm tolerance), else ``controller``
     (it believed the right pose and still failed)."""
     if outcome == "collision" and steps <= START_CONTACT_STEPS:
         return "infeasible_start"
-    if est_rate == 0 or not np.isfinite(last_est_err_mm):
+    if late_est_rate < 0.5 or not np.isfinite(late_est_err_mm):
         return "localizer_missed"
-    if last_est_err_mm > 1000 * gap / 2:
+    if late_est_err_mm > 1000 * gap / 2:
         return "localizer_wrong_target"
-    return "localizer_error" if last_est_err_mm > 1000 * TaskSpec().tol_y else "controller"
+    return "localizer_error" if late_est_err_mm > 1000 * TaskSpec().tol_y else "controller"
 
 
 def failures(trials: pd.DataFrame, specs: Sequence[TrialSpec], out: str | Path) -> pd.DataFrame:
@@ -144,15 +150,16 @@ def failures(trials: pd.DataFrame, specs: Sequence[TrialSpec], out: str | Path) 
     failed = df[df["outcome"] != "success"].copy()
     by_id = {s.trial_id: s for s in specs}
     failed["env_overrides"] = failed["trial_id"].map(lambda t: by_id[t].env_overrides)
-    failed["last_est_err_mm"] = [
-        _est_error(json.loads((Path(out) / TRIALS_DIR / f"{t}.json").read_text())["trajectory"])
-        for t in failed["trial_id"]]
+    late = [_late_estimates(json.loads((Path(out) / TRIALS_DIR / f"{t}.json").read_text())["trajectory"])
+            for t in failed["trial_id"]]
+    failed["late_est_rate"] = [rate for rate, _ in late]
+    failed["late_est_err_mm"] = [error for _, error in late]
     failed["cause"] = [cause(o, s, r, e, rail_gap(by_id[t])) for o, s, r, e, t in
-                       zip(failed["outcome"], failed["steps"], failed["est_rate"], failed["last_est_err_mm"],
+                       zip(failed["outcome"], failed["steps"], failed["late_est_rate"], failed["late_est_err_mm"],
                            failed["trial_id"], strict=True)]
     columns = ["trial_id", "family", "method", "outcome", "scenario", "start_distance_m", "start_y_mm",
                "start_yaw_deg", "seed", "profile", "env_overrides", "final_phase", "steps", "x_err_mm", "y_err_mm",
-               "yaw_err_deg", "est_rate", "last_est_err_mm", "cause"]
+               "yaw_err_deg", "est_rate", "late_est_rate", "late_est_err_mm", "cause"]
     return failed[columns].reset_index(drop=True)
 
 
