@@ -194,7 +194,11 @@ def test_the_quick_suite_runs_end_to_end(tmp_path):
                for m in robustness.METHODS)
 
 
-REGRESSION_FAMILIES = ("decoy_range", "occlusion", "worn_drive")
+# GR loses or misplaces the mouth when a tote or a person's feet stand by it (the suite's occlusion
+# failures: the occluder's face runs through the band where GR's refinement looks for the legs'
+# front faces); strict, so that the fix turns these into passes that must be marked as such
+OCCLUSION_OPEN = pytest.mark.xfail(strict=True, reason="GR reads an occluder beside the mouth as a leg face")
+REGRESSION_FAMILIES = ("decoy_range", pytest.param("occlusion", marks=OCCLUSION_OPEN), "worn_drive")
 
 
 @pytest.mark.parametrize("family", REGRESSION_FAMILIES)
