@@ -21,10 +21,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_N} trials per family (CI)")
     parser.add_argument("--n", type=_positive_int, default=None,
                         help=f"trials per family (default {DEFAULT_N}; {QUICK_N} with --quick)")
-    parser.add_argument("--families", type=_names, default=list(FAMILIES), metavar="A,B",
+    parser.add_argument("--families", type=_names, default=None, metavar="A,B",
                         help=f"comma-separated families (default: all): {', '.join(FAMILIES)}")
-    parser.add_argument("--methods", type=_names, default=list(METHODS), metavar="A,B",
-                        help="comma-separated LOCALIZER/CONTROLLER[+FILTER] labels")
+    parser.add_argument("--methods", type=_names, default=None, metavar="A,B",
+                        help=f"comma-separated LOCALIZER/CONTROLLER[+FILTER] labels (default: {', '.join(METHODS)})")
     parser.add_argument("--seed", type=int, default=0, help="base seed of every family's draws and trial seeds")
     parser.add_argument("--no-prior", action="store_true",
                         help="run the localizers without the navigation prior (the paper's, prior-free)")
@@ -38,13 +38,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run_command(args: argparse.Namespace) -> int:
     from experiments.cli import _start_study, _study_closing
-    from experiments.robustness import run_robustness
+    from experiments.robustness import FAMILIES, METHODS, run_robustness
     from experiments.robustness_summary import markdown, table, targets_text
 
     if args.n is not None and args.quick:
         raise ValueError("--n and --quick exclude each other (--quick is a few trials per family)")
     _start_study(args)
-    summary = run_robustness(args.out, args.families, args.methods, args.n, args.jobs, args.seed,
+    families = tuple(FAMILIES) if args.families is None else args.families
+    methods = METHODS if args.methods is None else args.methods
+    summary = run_robustness(args.out, families, methods, args.n, args.jobs, args.seed,
                              prior=not args.no_prior, quick=args.quick, progress=not args.no_progress,
                              backend=args.backend, address=args.address)
     print(markdown(*table(summary)))

@@ -25,11 +25,11 @@ v to the left; w = rail_gap, t = leg_length, l = rail_length; side s = +1 left, 
    depend on the yaw error delta (sum over a side of t_k is 0), so the midline's error at u is
    e_v + (u - u_mid) delta with e_v and delta independent.
 3. Mouth, when the legs are visible: the front faces face the robot and are densely sampled.
-   Leg points have s v in [w/2 + band, w/2 + t - band] and u in [-l/2 - mouth_search,
+   Leg points have s v in [w/2 + band, w/2 + t] and u in [-l/2 - mouth_search,
    l/2 - mouth_search] (clear of a back wall even when the faithful pose is a decimetre long);
-   the band kept off both ends of the face keeps out the rail's inner face at w/2 and whatever
-   stands just beyond the tips at w/2 + t: a wall or a cart a hand's width away runs along u
-   right beside the lidars, densely sampled, and would otherwise be the densest window.
+   the band kept off w/2 keeps out the rail's inner face, and the search stops at the tips
+   (w/2 + t), so that a wall or a cart a hand's width beyond them, which runs along u right
+   beside the lidars, densely sampled, is not taken for the densest window.
    Both faces lie at the same u, so the mouth is the densest window of width 2 mouth_window
    among those points (ties: nearest the robot); each leg with at least ``min_leg_points``
    points in it gives its median u, and u_mouth is the mean over the legs. A sample median of
@@ -234,7 +234,7 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
     u, v = q[:, 0], q[:, 1]
     outward = np.abs(v)
     leg = ((u >= -half_l - search) & (u <= half_l - search)
-           & (outward >= half + band) & (outward <= half + leg_length - band))
+           & (outward >= half + band) & (outward <= half + leg_length))
     u_leg, v_leg = u[leg], v[leg]
     if len(u_leg) < min_points:
         return False, 0.0, 0.0, 0.0, False, False
