@@ -99,6 +99,10 @@ OUTPUTS = (
     ("tune_trials.csv", "cartdock train --tune: one row per trial: its values, last metrics, rank"),
     ("best_policy.*", "cartdock train --tune: the best trial's policy (zip, JSON, VecNormalize pickle)"),
     ("tune", "cartdock train --tune: Ray Tune's experiment (trial results, checkpoints; what a re-run restores)"),
+    ("robustness.json", "cartdock robustness: per family x method success (Wilson 95 %), outcomes, stop errors, "
+                        "targets"),
+    ("robustness.md", "cartdock robustness: the same tables in Markdown"),
+    ("robustness_failures.csv", "cartdock robustness: every failed trial, what it drew, its outcome and likely cause"),
 )
 
 
