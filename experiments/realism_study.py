@@ -30,6 +30,7 @@ from matplotlib.colors import LogNorm, Normalize
 from dock_env.realism import PROFILES, realism_kwargs
 from experiments.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
 from experiments.io import REALISM_CSV, TRIALS_CSV, write_atomic
+from experiments.outcomes import outcome_table
 from experiments.protocol import TrialSpec, build_trials
 
 REALISM_LOCALIZERS = ("gr", "gr_faithful", "cl")
@@ -76,21 +77,9 @@ def split_variants(trials: pd.DataFrame) -> dict[str, pd.DataFrame]:
 
 def realism_table(trials: pd.DataFrame) -> pd.DataFrame:
     """One row per (profile, deskew, localizer, controller) with the measures of the module docstring."""
-    missing = [c for c in ("profile", "deskew", "localizer", "controller", "success", "x_err_mm", "y_err_mm",
-                           "yaw_err_deg") if c not in trials.columns]
-    if missing:
-        raise ValueError(f"trials table is missing required column(s): {', '.join(missing)}")
-    rows = []
-    for (profile, deskew, localizer, controller), g in trials.groupby(
-            ["profile", "deskew", "localizer", "controller"], sort=False):
-        docked = g[g["success"].astype(bool)]
-        row = {"profile": profile, "deskew": bool(deskew), "localizer": localizer, "controller": controller,
-               "n": len(g), "docked": len(docked), "success_pct": 100.0 * len(docked) / len(g)}
-        for (column, _, _), source in zip(ERRORS, ("x_err_mm", "y_err_mm", "yaw_err_deg"), strict=True):
-            row[column] = float(docked[source].abs().max()) if len(docked) else float("nan")
-        rows.append(row)
+    table = outcome_table(trials, ["profile", "deskew", "localizer", "controller"])[TABLE_COLUMNS]
+    table = table.assign(deskew=table["deskew"].astype(bool))
     order = {name: k for k, name in enumerate(variant(p, d) for p, d in variants())}
-    table = pd.DataFrame(rows, columns=TABLE_COLUMNS)
     keys = [order.get(variant(p, d), len(order)) for p, d in zip(table["profile"], table["deskew"], strict=True)]
     loc = [REALISM_LOCALIZERS.index(v) if v in REALISM_LOCALIZERS else len(REALISM_LOCALIZERS)
            for v in table["localizer"]]
