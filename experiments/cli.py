@@ -133,6 +133,18 @@ def _realism(args: argparse.Namespace) -> int:
     return _table_study(args, run_realism, format_realism_table)
 
 
+def _sensitivity(args: argparse.Namespace) -> int:
+    from experiments.io import SENSITIVITY_JSON
+    from experiments.sensitivity_study import format_success_grid, run_sensitivity
+
+    _start_study(args)
+    table = run_sensitivity(args.out, reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick,
+                            progress=not args.no_progress, backend=args.backend, address=args.address, axes=args.axis)
+    print(format_success_grid(table))
+    print("\n" + _study_closing(args, json.loads((Path(args.out) / SENSITIVITY_JSON).read_text())))
+    return 0
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from experiments.envelope import envelope_markdown
     from experiments.sweep import DEFAULT_GRID, QUICK_GRID, load_grid, run_sweep
@@ -226,6 +238,8 @@ EPILOG = """what each command writes (DIR is its --out):
   learned    the same files and learned.json, learned.md
   realism    the same files per realism profile (summary_profile-<name>.json) and realism.csv,
              figures/realism_success.png, figures/realism_errors.png
+  sensitivity  trials files, sensitivity.csv, .md, .json (claims, the paper region) and
+             figures/sensitivity_*.png (success and max |x| against each assumption, claims, grid)
   sweep      the same files for a grid of starts and methods, envelope.json, envelope.md and
              figures/envelope_*.png (success maps over y and yaw, success vs distance, error maps)
   train      DIR/model.zip, model.json, train.json, logs/, eval/, best/, checkpoints/
@@ -235,7 +249,7 @@ EPILOG = """what each command writes (DIR is its --out):
   record     BAG/, a ROS 2 bag (MCAP): scans, odometry, TF, estimates, beliefs, commands
   replay     DIR/estimates.csv, beliefs.csv, replay.png, replay.json and bag/ (the input plus /replay/*)
 
-paper, filters, learned, realism and sweep resume: re-running the same command skips the trials saved in DIR
+paper, filters, learned, realism, sensitivity and sweep resume: re-running the same command skips the trials saved in DIR
 (Ctrl-C keeps them); a DIR made with other settings is refused unless --force starts it over.
 
 examples:
@@ -357,6 +371,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study_arguments(realism, "results/realism")
     realism.set_defaults(func=_realism)
 
+    sensitivity = sub.add_parser("sensitivity", help="each sensor, geometry and timing assumption alone, then two "
+                                                     "jointly: where the paper's GR/CL numbers hold")
+    _add_study_arguments(sensitivity, "results/sensitivity")
+    _add_backend_arguments(sensitivity)
+    sensitivity.add_argument("--axis", action="append", default=[], metavar="NAME",
+                             help="run only this assumption (repeatable; experiments.sensitivity_axes.AXES)")
+    sensitivity.set_defaults(func=_sensitivity)
+
     sweep = sub.add_parser("sweep", help="a grid of start offsets, distances, scenarios and methods: the docking "
                                          "envelope")
     sweep.add_argument("--out", default="results/sweep", metavar="DIR",
@@ -442,7 +464,7 @@ def _interrupted_text(args: argparse.Namespace | None, exc: KeyboardInterrupt) -
     message = getattr(exc, "message", None)  # a protocol.StudyInterrupted knows what it saved
     if message:
         return message
-    if args is not None and args.command in ("paper", "filters", "learned", "realism", "sweep"):
+    if args is not None and args.command in ("paper", "filters", "learned", "realism", "sensitivity", "sweep"):
         from experiments.paper import saved_trials
 
         saved, total = saved_trials(args.out)

@@ -53,6 +53,7 @@ def manifest(**fields) -> dict:
 # `clear_results` deletes exactly these, and the README's list follows this table.
 MANIFEST_JSON, TRIALS_DIR, TRIALS_CSV, TRAJECTORIES_CSV = "manifest.json", "trials", "trials.csv", "trajectories.csv"
 REALISM_CSV = "realism.csv"
+SENSITIVITY_CSV, SENSITIVITY_MD, SENSITIVITY_JSON = "sensitivity.csv", "sensitivity.md", "sensitivity.json"
 OUTPUTS = (
     (MANIFEST_JSON, "seeds, configuration, trial list, git commit, versions, every run"),
     (f"{TRIALS_DIR}/*.json", "one file per finished trial: what a re-run resumes from"),
@@ -66,6 +67,9 @@ OUTPUTS = (
     ("learned.json", "cartdock learned: the learned policy against PID"),
     ("learned.md", "cartdock learned: the same table in Markdown"),
     (REALISM_CSV, "cartdock realism: success and stop errors per profile, localizer, controller, de-skew"),
+    (SENSITIVITY_CSV, "cartdock sensitivity: success (Wilson 95 %) and stop errors per setting and method"),
+    (SENSITIVITY_MD, "cartdock sensitivity: that table and the paper's claims per setting, in Markdown"),
+    (SENSITIVITY_JSON, "cartdock sensitivity: settings, claims per setting, the paper region, wall times"),
     ("envelope.json", "cartdock sweep: the docking envelope per method (rates, Wilson intervals, region)"),
     ("envelope.md", "cartdock sweep: the same table in Markdown"),
 )

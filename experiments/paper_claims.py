@@ -17,7 +17,8 @@ claim          holds when
 
 Rates of 100 % and 0 % are read as published, exactly: a Wilson interval of 35/36 or 1/27 excludes
 them anyway, while a 56 % from 9 trials is itself uncertain, so CL's SC rate is compared through
-the interval. A method without trials in a scenario leaves its claim unknown (``None``), never true.
+the interval. A method without trials in a scenario leaves its claim unknown (``None``), never true; ``all`` is
+False when any claim fails, else unknown when any is unknown.
 """
 
 from __future__ import annotations
@@ -64,5 +65,5 @@ def claims(trials: pd.DataFrame, gr: str = "gr/pid", cl: str = "cl/pid") -> dict
     if set(others["scenario"]) == set(OTHER_SCENARIOS):
         out["cl_others"] = not bool(others["success"].astype(bool).any())
     verdicts = [out[k] for k in CLAIMS]
-    out["all"] = None if None in verdicts else all(verdicts)
+    out["all"] = False if False in verdicts else None if None in verdicts else True
     return out

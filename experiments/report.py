@@ -32,7 +32,8 @@ import pandas as pd
 
 from experiments import paper_reference as paper
 from experiments import stats
-from experiments.io import REALISM_CSV, write_atomic
+from experiments.io import REALISM_CSV, SENSITIVITY_CSV, SENSITIVITY_JSON, write_atomic
+from experiments.sensitivity_figures import FIGURES as SENSITIVITY_FIGURES
 
 REPORT_HTML = "report.html"
 REPORT_MD = "report.md"
@@ -70,6 +71,15 @@ FIGURE_CAPTIONS: dict[str, str] = {
     "realism_errors.png": "Largest |x|, |y| and |yaw| at the stop over the docked trials per realism profile and "
                           "belief, one column per localizer, on a log colour scale up to the tolerance (grey: no "
                           "trial docked).",
+    SENSITIVITY_FIGURES["success"]: "Success rate against each assumption (one panel each, the default in bold on "
+                                    "a grey band), one line per method with Wilson 95 % intervals; the dotted grey "
+                                    "line is CL's rate in SC alone beside the paper's 56 %; a gold star marks a "
+                                    "value where all of the paper's claims hold.",
+    SENSITIVITY_FIGURES["x_error"]: "Largest |x| at the stop over the docked trials against each assumption, per "
+                                    "method, with the 35 mm tolerance and the paper's 5.06 mm bound.",
+    SENSITIVITY_FIGURES["claims"]: "Which of the paper's claims hold in which setting, for GR and the paper's GR on "
+                                   "raw estimates with CL (green: holds).",
+    SENSITIVITY_FIGURES["grid"]: "Success over the joint grid of the two strongest assumptions, one map per method.",
 }
 #: Sections of :func:`experiments.stats.comparison_rows` shown in the headline table; the rest (tests per
 #: scenario and method) come after the figures.
@@ -555,6 +565,26 @@ def _envelope(doc: _Doc, results: Path) -> None:
     doc.table(*envelope_table(summary))
 
 
+def _sensitivity(doc: _Doc, results: Path) -> None:
+    """The section of ``cartdock sensitivity``: its figures, the paper region and the claims table."""
+    summary = _read_json(results / SENSITIVITY_JSON)
+    doc.h(2, "Sensitivity: where the paper's claims hold")
+    doc.p("Each sensor, geometry and timing assumption moved alone around CartDock's defaults (and two jointly), "
+          "on the paper protocol, for every method; no algorithm parameter moves. The paper region of a pairing "
+          "is the set of settings where all four of the paper's claims hold at once.")
+    doc.ul([f"{pairing}: {', '.join(names) if names else 'nowhere'}"
+            for pairing, names in summary["paper_region"].items()])
+    _condition_figures(doc, results / "figures", {}, "")
+    table = pd.read_csv(results / SENSITIVITY_CSV)
+    doc.table(["setting", "method", "docked / trials", "success % (Wilson 95 %)", "max |x| mm", "max |y| mm",
+               "max |yaw| deg"],
+              [[r.setting, r.method, f"{r.docked}/{r.n}",
+                f"{r.success_pct:.0f} ({r.success_low_pct:.0f}-{r.success_high_pct:.0f})",
+                *(stats.format_number(None if pd.isna(v) else v, d) for v, d in
+                  ((r.max_abs_x_mm, 1), (r.max_abs_y_mm, 2), (r.max_abs_yaw_deg, 2)))]
+               for r in table.itertuples()])
+
+
 def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
     """The report of ``results_dir`` as (HTML text, Markdown text), without writing anything.
 
@@ -563,20 +593,24 @@ def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
     not valid JSON.
     """
     results = Path(results_dir)
-    summaries = _summaries(results)
+    sensitivity = (results / SENSITIVITY_JSON).is_file()  # its trials mix settings: no pooled statistics
+    summaries = [] if sensitivity else _summaries(results)
     title = f"CartDock results: {results.name or results.resolve().name}"
     doc = _Doc()
     doc.p("Reproduction of the docking study of Chinchilla et al. (RA-L 2025, sec. V): GR vs CL in the "
           "SC, SW, DC and TW scenarios. Errors are the robot's signed pose in the stop frame S when it stops.")
     _envelope(doc, results)
+    if sensitivity:
+        _sensitivity(doc, results)
     realism = (results / REALISM_CSV).is_file()
     shown = [_realism(doc, results)] if realism else []
     shown += [_condition(doc, results, cond, summary, figures=not realism) for cond, summary in summaries]
+    shown += [results / "figures"] if sensitivity else []
     others = [d for d in sorted(results.glob("figures*"), key=lambda d: (d.name != "figures", d.name))
               if d.is_dir() and d not in shown]
     for d in others:
         doc.h(2, f"Other figures: {d.name}/")
-        _condition_figures(doc, d, summaries[0][1], d.name)
+        _condition_figures(doc, d, summaries[0][1] if summaries else {}, d.name)
     doc.h(2, "The paper's findings, as published (sec. V-B, VI)")
     doc.p("These are the paper's statements, not ours; ours are in the sections above.")
     doc.ul(list(paper.FINDINGS))

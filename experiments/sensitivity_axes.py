@@ -5,31 +5,37 @@ moves one axis (or, in the joint grid, two) away from CartDock's default; every 
 stays at its default, and no localizer or controller parameter ever moves. A setting becomes
 trials through `TrialSpec.env_overrides` (`experiments.env_overrides`) and the realism profile.
 
-===================== ============================ ========= ===============================================
-axis                  values                        default   why these values (source or reasoning)
-===================== ============================ ========= ===============================================
-``lidar``             the datasheet units of        A2-like   `dock_env.lidar_presets` (Slamtec, Hokuyo);
-                      `dock_env.lidar_presets`                 instantaneous scans here (timing is the
-                                                               ``realism`` axis), so only resolution, range,
-                                                               noise and field of view change
-``n_beams``           360, 480, 800, 1600           800       beams per turn: 1.0, 0.75, 0.45 (the paper's
-                                                               A2) and 0.225 deg steps
-``max_incidence_deg`` 70, 75, 80, 85, 89            85        the incidence beyond which a ray returns no
-                                                               echo; datasheets give none: grazing returns
-                                                               off dark, smooth rails vanish somewhere here
-``range_noise``       0, 1, 3, 6 x the default      1         sigma(r) = k (2 mm + 0.2 % r): noiseless to
-                                                               6 x (24 mm at 1 m, a triangulation unit on a
-                                                               dark rail; the A2 quotes < 1 % of range)
-``mounts``            front_corners, diagonal       front     `dock_env.lidar_presets.mount_preset`; the
-                                                               paper's Fig. 2 shows two units, not where
-``rail_length_m``     0.8, 1.0, 1.2, 1.4, 1.6       1.2       the paper gives no length l
-``leg_length_m``      0.05, 0.10, 0.15, 0.25        0.15      nor the L's short leg t
-``stop_distance_m``   0.5, 0.6, 0.7, 0.8, 0.9       0.7       the paper's stop point is 70 cm before the pin
-                                                               (V-A); how far the rails reach past the
-                                                               lidars at the stop depends on it
-``realism``           ideal, paper, paper_deskew    ideal     `dock_env.realism`: all sensing and timing
-                                                               effects off, on, on with de-skewed scans
-===================== ============================ ========= ===============================================
+===================== ========================== ========= =================================================
+axis                  values                      default   why these values (source or reasoning)
+===================== ========================== ========= =================================================
+``max_incidence_deg`` 75, 80, 85, 89              85        the incidence beyond which a ray returns no echo;
+                                                            datasheets give none: grazing returns off dark,
+                                                            smooth rails vanish somewhere here (70 is left
+                                                            out: at 75 GR already finds no cart, and a
+                                                            lower cut-off only removes more returns)
+``n_beams``           360, 800, 1600              800       beams per turn: 1.0, 0.45 (the paper's A2) and
+                                                            0.225 deg steps
+``lidar``             rplidar_s2, hokuyo_ust10lx  A2-like   datasheet units of `dock_env.lidar_presets`
+                                                            (3200 beams and sigma 10 mm; 270 deg, 1081
+                                                            beams, 13 mm); instantaneous scans here (timing
+                                                            is the ``realism`` axis)
+``range_noise``       1, 4 x the default          1         sigma(r) = k (2 mm + 0.2 % r): 4 x is 16 mm at
+                                                            1 m, a triangulation unit on a dark rail (the A2
+                                                            quotes a resolution of < 1 % of range only)
+``mounts``            front_corners, diagonal     front     `dock_env.lidar_presets.mount_preset`; the
+                                                            paper shows two units but not where
+``rail_length_m``     0.8, 1.2, 1.6               1.2       the paper gives no rail length l
+``leg_length_m``      0.15, 0.25                  0.15      nor the L's short leg t (longer legs: a larger
+                                                            L-shape bias of CL's cluster centre)
+``stop_distance_m``   0.5, 0.7, 0.9               0.7       the paper's stop point is 70 cm before the pin
+                                                            (V-A); how far the rails reach past the lidars
+                                                            at the stop depends on it
+``realism``           ideal, paper                ideal     `dock_env.realism`: every sensing and timing
+                                                            effect off, or all on (A2 sweeps, 5 Hz, 155 ms)
+===================== ========================== ========= =================================================
+
+Every value costs 216 trials (36 per method); the study's values are the few that bracket each
+assumption within the 15-minute budget of the full run (README, "Sensitivity").
 
 The joint grid (`GRID_AXES`) crosses the two axes that moved success most in the one-at-a-time
 sweep (README, "Sensitivity"), at the values of `GRID_VALUES`.
@@ -98,15 +104,15 @@ class Axis:
 
 #: The one table of assumption names (module docstring).
 AXES: dict[str, Axis] = {a.name: a for a in (
-    Axis("max_incidence_deg", "max incidence [deg]", 85.0, (70.0, 75.0, 80.0, 85.0, 89.0), (75.0, 85.0)),
+    Axis("max_incidence_deg", "max incidence [deg]", 85.0, (75.0, 80.0, 85.0, 89.0), (75.0, 85.0)),
     Axis("n_beams", "beams per turn", 800, (360, 800, 1600), (360, 800)),
     Axis("lidar", "lidar unit", "default", ("default", "rplidar_s2", "hokuyo_ust10lx"), ("default", "hokuyo_ust10lx"),
          ("default", *LIDAR_PRESETS)),
-    Axis("range_noise", "range noise [x default]", 1.0, (0.0, 1.0, 4.0), (1.0, 4.0)),
+    Axis("range_noise", "range noise [x default]", 1.0, (1.0, 4.0), (1.0, 4.0)),
     Axis("mounts", "lidar mounts", "front_corners", ("front_corners", "diagonal"), ("front_corners", "diagonal"),
          MOUNT_PRESETS),
     Axis("rail_length_m", "rail length l [m]", 1.2, (0.8, 1.2, 1.6), (0.8, 1.2)),
-    Axis("leg_length_m", "leg length t [m]", 0.15, (0.05, 0.15, 0.25), (0.05, 0.15)),
+    Axis("leg_length_m", "leg length t [m]", 0.15, (0.15, 0.25), (0.15, 0.25)),
     Axis("stop_distance_m", "stop distance [m]", 0.7, (0.5, 0.7, 0.9), (0.5, 0.7)),
     Axis("realism", "realism profile", "ideal", ("ideal", "paper"), ("ideal", "paper"),
          (*PROFILES, *(f"{p}_deskew" for p in _ROTATING))),
