@@ -139,7 +139,8 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
     _start_study(args)
     table = run_sensitivity(args.out, reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick,
-                            progress=not args.no_progress, backend=args.backend, address=args.address, axes=args.axis)
+                            progress=not args.no_progress, backend=args.backend, address=args.address, axes=args.axis,
+                            localizers=args.localizer)
     print(format_success_grid(table))
     print("\n" + _study_closing(args, json.loads((Path(args.out) / SENSITIVITY_JSON).read_text())))
     return 0
@@ -377,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_backend_arguments(sensitivity)
     sensitivity.add_argument("--axis", action="append", default=[], metavar="NAME",
                              help="run only this assumption (repeatable; experiments.sensitivity_axes.AXES)")
+    sensitivity.add_argument("--localizer", action="append", default=[], type=_localizer_name, metavar="NAME",
+                             help="an extra localizer (repeatable; any registered name); GR, the paper's GR and CL "
+                                  "always run")
     sensitivity.set_defaults(func=_sensitivity)
 
     sweep = sub.add_parser("sweep", help="a grid of start offsets, distances, scenarios and methods: the docking "

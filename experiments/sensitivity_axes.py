@@ -106,14 +106,14 @@ class Axis:
 AXES: dict[str, Axis] = {a.name: a for a in (
     Axis("max_incidence_deg", "max incidence [deg]", 85.0, (75.0, 80.0, 85.0, 89.0), (75.0, 85.0)),
     Axis("n_beams", "beams per turn", 800, (360, 800, 1600), (360, 800)),
-    Axis("lidar", "lidar unit", "default", ("default", "rplidar_s2", "hokuyo_ust10lx"), ("default", "hokuyo_ust10lx"),
-         ("default", *LIDAR_PRESETS)),
+    Axis("rail_length_m", "rail length l [m]", 1.2, (0.8, 1.2, 1.6), (0.8, 1.2)),
+    Axis("stop_distance_m", "stop distance [m]", 0.7, (0.5, 0.7, 0.9), (0.5, 0.7)),
+    Axis("leg_length_m", "leg length t [m]", 0.15, (0.15, 0.25), (0.15, 0.25)),
     Axis("range_noise", "range noise [x default]", 1.0, (1.0, 4.0), (1.0, 4.0)),
     Axis("mounts", "lidar mounts", "front_corners", ("front_corners", "diagonal"), ("front_corners", "diagonal"),
          MOUNT_PRESETS),
-    Axis("rail_length_m", "rail length l [m]", 1.2, (0.8, 1.2, 1.6), (0.8, 1.2)),
-    Axis("leg_length_m", "leg length t [m]", 0.15, (0.15, 0.25), (0.15, 0.25)),
-    Axis("stop_distance_m", "stop distance [m]", 0.7, (0.5, 0.7, 0.9), (0.5, 0.7)),
+    Axis("lidar", "lidar unit", "default", ("default", "rplidar_s2", "hokuyo_ust10lx"), ("default", "hokuyo_ust10lx"),
+         ("default", *LIDAR_PRESETS)),
     Axis("realism", "realism profile", "ideal", ("ideal", "paper"), ("ideal", "paper"),
          (*PROFILES, *(f"{p}_deskew" for p in _ROTATING))),
 )}
@@ -213,21 +213,25 @@ def joint_grid(quick: bool = False) -> list[Setting]:
 
 
 def study_settings(axes: Sequence[str] = tuple(AXES), quick: bool = False, grid: bool = True) -> list[Setting]:
-    """One-at-a-time settings of ``axes`` and (``grid``) the joint grid, each once, in that order."""
+    """One-at-a-time settings of ``axes`` and (``grid``) the joint grid, each once: the grid's two
+    axes first, then the grid, then the other axes (the order the trials run in)."""
+    first = [a for a in axes if a in GRID_AXES]
+    ordered = one_at_a_time(first, quick) + (joint_grid(quick) if grid else []) + \
+        one_at_a_time([a for a in axes if a not in GRID_AXES], quick)
     out: dict[str, Setting] = {}
-    for s in one_at_a_time(axes, quick) + (joint_grid(quick) if grid else []):
+    for s in ordered:
         out.setdefault(s.name, s)
     return list(out.values())
 
 
-def setting_trials(settings: Sequence[Setting], reps: int = 3, base_seed: int = 0,
-                   quick: bool = False) -> list[TrialSpec]:
-    """The paper protocol (4 scenarios x 3 starts x ``reps``) x `LOCALIZERS` x `CONTROLLERS` per
+def setting_trials(settings: Sequence[Setting], reps: int = 3, base_seed: int = 0, quick: bool = False,
+                   localizers: Sequence[str] = LOCALIZERS) -> list[TrialSpec]:
+    """The paper protocol (4 scenarios x 3 starts x ``reps``) x ``localizers`` x `CONTROLLERS` per
     setting; ``quick``: the first start (+50 mm, +10 deg) and one repetition."""
     specs = []
     for s in settings:
         text, profile, deskew = s.apply()
-        base = build_trials(localizers=LOCALIZERS, controllers_=CONTROLLERS, reps=1 if quick else reps,
+        base = build_trials(localizers=localizers, controllers_=CONTROLLERS, reps=1 if quick else reps,
                             base_seed=base_seed, starts=1 if quick else None, profile=profile, deskew=deskew)
         specs += [replace(t, variant=s.variant, env_overrides=text) for t in base]
     return specs

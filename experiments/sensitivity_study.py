@@ -112,7 +112,7 @@ def format_success_grid(table: pd.DataFrame) -> str:
     grid = table.assign(cell=table["docked"].astype(str) + "/" + table["n"].astype(str)).pivot(
         index="setting", columns="method", values="cell")
     settings = list(dict.fromkeys(table["setting"]))
-    return grid.loc[settings, [m for m in METHODS if m in grid.columns]].rename_axis(None, axis=1).to_string()
+    return grid.loc[settings, list(dict.fromkeys(table["method"]))].rename_axis(None, axis=1).to_string()
 
 
 def _verdict(value) -> str:
@@ -164,9 +164,10 @@ def write_sensitivity(out: str | os.PathLike[str], settings: Sequence[Setting], 
 
 def run_sensitivity(out: str | os.PathLike[str], reps: int = 3, jobs: int = 1, base_seed: int = 0,
                     quick: bool = False, progress: bool = True, backend: str = "local", address: str | None = None,
-                    axes: Sequence[str] = ()) -> pd.DataFrame:
+                    axes: Sequence[str] = (), localizers: Sequence[str] = ()) -> pd.DataFrame:
     """The study into ``out`` (resumable); ``axes`` limits it to these assumptions (default: all, and
-    the joint grid when both its axes are among them); returns `sensitivity_table`."""
+    the joint grid when both its axes are among them), ``localizers`` adds localizers to `LOCALIZERS`
+    (e.g. another reading of the paper's GR); returns `sensitivity_table`."""
     from experiments import report
     from experiments.paper import run_recorded
 
@@ -175,8 +176,9 @@ def run_sensitivity(out: str | os.PathLike[str], reps: int = 3, jobs: int = 1, b
     settings = study_settings(chosen, quick=quick, grid=grid)
     config = {"reps": reps, "base_seed": base_seed, "quick": quick, "axes": chosen, "grid": grid,
               "grid_values": {k: list(v) for k, v in (QUICK_GRID_VALUES if quick else GRID_VALUES).items()},
-              "localizers": list(LOCALIZERS), "controllers": list(CONTROLLERS)}
-    _, timing = run_recorded(setting_trials(settings, reps, base_seed, quick), out, jobs, name="sensitivity",
+              "localizers": list(dict.fromkeys([*LOCALIZERS, *localizers])), "controllers": list(CONTROLLERS)}
+    specs = setting_trials(settings, reps, base_seed, quick, localizers=config["localizers"])
+    _, timing = run_recorded(specs, out, jobs, name="sensitivity",
                              config=config, progress=progress, backend=backend, address=address)
     table = write_sensitivity(out, settings, timing)
     report.write_report(out)
