@@ -140,7 +140,7 @@ def plot_x_error(table: pd.DataFrame, settings: Sequence[Setting], out_path: str
         ax.axhline(TOLERANCE["x_err_mm"], color="k", lw=0.8)
         ax.axhline(paper.ACCURACY_GR["position_mm"], color="darkorange", lw=0.8, ls="--")
         _set_ticks(ax, axis)
-        ax.set_ylim(0.3, 400)
+        ax.set_ylim(1, 45)
         ax.set_ylabel("max |x| [mm]", fontsize=8)
     keys = _method_keys(methods) + [Line2D([], [], color="k", lw=0.8, label="tolerance 35 mm"),
                                     Line2D([], [], color="darkorange", ls="--", label="paper's GR bound 5.06 mm")]
