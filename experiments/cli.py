@@ -250,8 +250,8 @@ EPILOG = """what each command writes (DIR is its --out):
   record     BAG/, a ROS 2 bag (MCAP): scans, odometry, TF, estimates, beliefs, commands
   replay     DIR/estimates.csv, beliefs.csv, replay.png, replay.json and bag/ (the input plus /replay/*)
 
-paper, filters, learned, realism, sensitivity and sweep resume: re-running the same command skips the trials saved in DIR
-(Ctrl-C keeps them); a DIR made with other settings is refused unless --force starts it over.
+paper, filters, learned, realism, sensitivity and sweep resume: re-running the same command skips the trials
+saved in DIR (Ctrl-C keeps them); a DIR made with other settings is refused unless --force starts it over.
 
 examples:
   cartdock paper --out results/paper          # the study on its defaults (as `make run`)

@@ -15,10 +15,9 @@ axis                  values                      default   why these values (so
                                                             lower cut-off only removes more returns)
 ``n_beams``           360, 800, 1600              800       beams per turn: 1.0, 0.45 (the paper's A2) and
                                                             0.225 deg steps
-``lidar``             rplidar_s2, hokuyo_ust10lx  A2-like   datasheet units of `dock_env.lidar_presets`
-                                                            (3200 beams and sigma 10 mm; 270 deg, 1081
-                                                            beams, 13 mm); instantaneous scans here (timing
-                                                            is the ``realism`` axis)
+``lidar``             rplidar_s2                  A2-like   a datasheet unit of `dock_env.lidar_presets`
+                                                            (3200 beams, sigma 10 mm); instantaneous scans
+                                                            here (timing is the ``realism`` axis)
 ``range_noise``       1, 4 x the default          1         sigma(r) = k (2 mm + 0.2 % r): 4 x is 16 mm at
                                                             1 m, a triangulation unit on a dark rail (the A2
                                                             quotes a resolution of < 1 % of range only)
@@ -38,7 +37,8 @@ Every value costs 216 trials (36 per method); the study's values are the few tha
 assumption within the 15-minute budget of the full run (README, "Sensitivity").
 
 The joint grid (`GRID_AXES`) crosses the two axes that moved success most in the one-at-a-time
-sweep (README, "Sensitivity"), at the values of `GRID_VALUES`.
+sweep (README, "Sensitivity"), at the values of `GRID_VALUES`. Trials run in the order of
+`study_settings`: the grid's axes, the grid, then the other axes in `AXES` order.
 
 Seeds come from `experiments.protocol.build_trials` and do not depend on the setting: every
 setting replays the same scenes, starts and noise draws, so settings are compared paired. The
@@ -106,14 +106,14 @@ class Axis:
 AXES: dict[str, Axis] = {a.name: a for a in (
     Axis("max_incidence_deg", "max incidence [deg]", 85.0, (75.0, 80.0, 85.0, 89.0), (75.0, 85.0)),
     Axis("n_beams", "beams per turn", 800, (360, 800, 1600), (360, 800)),
-    Axis("rail_length_m", "rail length l [m]", 1.2, (0.8, 1.2, 1.6), (0.8, 1.2)),
-    Axis("stop_distance_m", "stop distance [m]", 0.7, (0.5, 0.7, 0.9), (0.5, 0.7)),
     Axis("leg_length_m", "leg length t [m]", 0.15, (0.15, 0.25), (0.15, 0.25)),
     Axis("range_noise", "range noise [x default]", 1.0, (1.0, 4.0), (1.0, 4.0)),
+    Axis("lidar", "lidar unit", "default", ("default", "rplidar_s2"), ("default", "rplidar_s2"),
+         ("default", *LIDAR_PRESETS)),
+    Axis("stop_distance_m", "stop distance [m]", 0.7, (0.5, 0.7, 0.9), (0.5, 0.7)),
+    Axis("rail_length_m", "rail length l [m]", 1.2, (0.8, 1.2, 1.6), (0.8, 1.2)),
     Axis("mounts", "lidar mounts", "front_corners", ("front_corners", "diagonal"), ("front_corners", "diagonal"),
          MOUNT_PRESETS),
-    Axis("lidar", "lidar unit", "default", ("default", "rplidar_s2", "hokuyo_ust10lx"), ("default", "hokuyo_ust10lx"),
-         ("default", *LIDAR_PRESETS)),
     Axis("realism", "realism profile", "ideal", ("ideal", "paper"), ("ideal", "paper"),
          (*PROFILES, *(f"{p}_deskew" for p in _ROTATING))),
 )}

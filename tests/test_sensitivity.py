@@ -31,8 +31,9 @@ def _left_inner_face(env) -> np.ndarray:
     the cart axis at 0 deg: R is C shifted by -(l/2 + start distance) along x."""
     points = env.scan.points
     shift = env.cart.rail_length / 2 + env.task.start_distance
-    on_face = (np.abs(points[:, 1] - env.cart.rail_gap / 2) < 0.008) & (points[:, 0] - shift > -env.cart.rail_length / 2 + 0.05)
-    return points[on_face, 0] - shift
+    x_cart = points[:, 0] - shift
+    on_face = (np.abs(points[:, 1] - env.cart.rail_gap / 2) < 0.008) & (x_cart > -env.cart.rail_length / 2 + 0.05)
+    return x_cart[on_face]
 
 
 def test_max_incidence_cuts_the_inner_face_where_closed_form_geometry_says():
@@ -117,14 +118,20 @@ def test_settings_are_paired_and_named_apart():
         assert axis.default in axis.values and all(setting(**{name: v}) for v in axis.values)
 
 
+def _wilson(k: int, n: int) -> tuple[float, float]:
+    """The Wilson score interval by its formula: (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)."""
+    z, p = 1.959963984540054, k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
+
+
 def test_wilson_interval_and_error_maxima_match_closed_forms():
     rows = [{"g": "a", "success": s, "x_err_mm": x, "y_err_mm": y, "yaw_err_deg": yaw}
             for s, x, y, yaw in ((True, 3.0, -1.0, 0.5), (True, -5.0, 0.5, -0.1), (False, 900.0, 50.0, 9.0))]
     row = outcome_table(pd.DataFrame(rows), ["g"]).iloc[0]
-    z, k, n = 1.959963984540054, 2, 3
-    p = k / n
-    centre, half = (p + z * z / (2 * n)) / (1 + z * z / n), z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    assert (row["success_low_pct"], row["success_high_pct"]) == pytest.approx((100 * (centre - half), 100 * (centre + half)))
+    low, high = _wilson(2, 3)
+    assert (row["success_low_pct"], row["success_high_pct"]) == pytest.approx((100 * low, 100 * high))
     assert (row["max_abs_x_mm"], row["mean_abs_x_mm"], row["max_abs_yaw_deg"]) == pytest.approx((5.0, 4.0, 0.5))
 
 
@@ -144,13 +151,10 @@ def test_the_papers_own_numbers_satisfy_every_claim_and_each_departure_breaks_on
     assert claims(_paper_like())["all"] is True
     assert claims(_paper_like(gr_x_mm=5.2))["gr_bound"] is False
     assert claims(_paper_like(cl_sw_docked=1))["cl_others"] is False
-    # 56 % inside the Wilson interval of k/9 for k = 3..7 only (closed form as above)
-    z = 1.959963984540054
+    # 56 % inside the Wilson interval of k/9 for k = 3..7 only
     for k in range(10):
-        p, n = k / 9, 9
-        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-        half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-        assert claims(_paper_like(cl_sc_docked=k))["cl_sc"] is (centre - half <= 0.56 <= centre + half)
+        low, high = _wilson(k, 9)
+        assert claims(_paper_like(cl_sc_docked=k))["cl_sc"] is (low <= 0.56 <= high)
     assert [k for k in range(10) if claims(_paper_like(cl_sc_docked=k))["cl_sc"]] == [3, 4, 5, 6, 7]
     assert claims(_paper_like().query("scenario != 'TW'"))["all"] is None
 
@@ -181,14 +185,15 @@ def mounts_run(tmp_path_factory):
 
 def test_quick_run_writes_its_files_and_resumes(mounts_run, capsys):
     out, argv = mounts_run
+    figures = [f"figures/sensitivity_{name}.png" for name in ("success", "x_error", "claims")]
     for name in (SENSITIVITY_CSV, SENSITIVITY_MD, SENSITIVITY_JSON, "trials.csv", "manifest.json", "report.html",
-                 "figures/sensitivity_success.png", "figures/sensitivity_x_error.png", "figures/sensitivity_claims.png"):
+                 *figures):
         assert (out / name).is_file(), name
     table = pd.read_csv(out / SENSITIVITY_CSV)
     # default and diagonal mounts, 6 methods, 4 scenarios x 1 start x 1 repetition each
     assert sorted(set(table["setting"])) == ["default", "mounts=diagonal"] and (table["n"] == 4).all()
     summary = json.loads((out / SENSITIVITY_JSON).read_text())
-    assert summary["study_trials"] == 48 and set(summary["paper_region"]) and "report" not in summary
+    assert summary["study_trials"] == 48 and summary["settings"]["mounts=diagonal"]["moved"] == {"mounts": "diagonal"}
     before = (out / SENSITIVITY_CSV).read_bytes()
     capsys.readouterr()
     assert cli.main(argv) == 0
