@@ -61,7 +61,11 @@ def run_trial(env, controller, seed: int, start_offset=None, max_steps: int | No
               start_distance: float | None = None) -> TrialResult:
     """Bind ``controller`` to ``env`` (its ``bind(env)``, if it has one: SB3 models do not), reset
     ``env`` with ``seed`` (and ``start_offset`` = (y m, yaw rad), ``start_distance`` m if given) and
-    run ``controller`` until the episode ends (or ``max_steps``)."""
+    run ``controller`` until the episode ends (or ``max_steps``). A controller that observes the env
+    through a wrapper of its own (``controller.wrap_env(env)``, e.g. the scan policy's
+    `dock_env.scan_observation.ScanObservation`) runs in that wrapper; ``info`` is the env's either way."""
+    if hasattr(controller, "wrap_env"):
+        env = controller.wrap_env(env)
     if hasattr(controller, "bind"):
         controller.bind(env)
     elif hasattr(controller, "reset"):

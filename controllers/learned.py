@@ -200,14 +200,7 @@ class LearnedController(BatchedController):
         return f"LearnedController(algo={self.algo!r}, path={str(self.path)!r}, filter={self.filter_name!r})"
 
     def _check_binding(self, binding: EnvBinding) -> None:
-        trained = {"dt": self.config["task"]["control_dt"], "v_max": self.config["robot"]["v_max"],
-                   "omega_max": self.config["robot"]["omega_max"]}
-        for name, value in trained.items():
-            if not math.isclose(getattr(binding, name), value, rel_tol=1e-9):
-                field = {"dt": "TaskSpec.control_dt", "v_max": "RobotSpec.v_max",
-                         "omega_max": "RobotSpec.omega_max"}[name]
-                raise ValueError(f"{self.path.name} was trained with {field} = {value}, the env has "
-                                 f"{getattr(binding, name)}; retrain the policy for this env")
+        policy_io.check_trained_specs(self.config, self.path, binding)
 
     def _new_slot(self) -> EstimateFeatures:
         return EstimateFeatures(self.bound, self.filter_name, **self._filter_params)

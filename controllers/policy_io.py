@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import pickle
 from pathlib import Path
 
@@ -75,6 +76,18 @@ def read_config(zip_path: Path, algo: str) -> dict:
         if key not in config:
             raise ValueError(f"{cfg_file} does not record the {key!r} specs of the env it was trained in")
     return config
+
+
+def check_trained_specs(config: dict, zip_path: Path, binding) -> None:
+    """ValueError naming the field if ``binding`` (a `controllers.base.EnvBinding`) has another
+    control period or drive limits than the env the policy in ``config`` was trained in."""
+    trained = {"dt": config["task"]["control_dt"], "v_max": config["robot"]["v_max"],
+               "omega_max": config["robot"]["omega_max"]}
+    for name, value in trained.items():
+        if not math.isclose(getattr(binding, name), value, rel_tol=1e-9):
+            field = {"dt": "TaskSpec.control_dt", "v_max": "RobotSpec.v_max", "omega_max": "RobotSpec.omega_max"}[name]
+            raise ValueError(f"{zip_path.name} was trained with {field} = {value}, the env has "
+                             f"{getattr(binding, name)}; retrain the policy for this env")
 
 
 def model_bytes(model) -> bytes:
@@ -145,12 +158,15 @@ def _zero(_progress_remaining: float) -> float:
     return 0.0
 
 
-def load_model(algo: str, zip_path: Path, device: str = "cpu"):
+def load_model(algo: str, zip_path: Path, device: str = "cpu", policy_kwargs: dict | None = None):
     """The SB3 model, loaded for acting only: neither the training schedules (which may be classes
-    of the training code) nor, for SAC, a replay buffer (a HER buffer needs an env to be built)."""
+    of the training code) nor, for SAC, a replay buffer (a HER buffer needs an env to be built).
+    ``policy_kwargs``, if given, rebuild the network instead of those pickled in the zip."""
     from stable_baselines3 import PPO, SAC
 
-    custom = {"learning_rate": 0.0, "lr_schedule": _zero}
+    custom: dict = {"learning_rate": 0.0, "lr_schedule": _zero}
+    if policy_kwargs is not None:
+        custom["policy_kwargs"] = policy_kwargs
     if algo == "sac":
         custom.update(buffer_size=1, replay_buffer_class=None, replay_buffer_kwargs={})
         return SAC.load(zip_path, device=device, custom_objects=custom)

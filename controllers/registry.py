@@ -32,11 +32,17 @@ def _pid(filter: str | None = None, filter_params: dict | None = None, **params)
 def _learned(algo: str) -> ControllerFactory:
     def build(path=None, device: str = "cpu", filter: str | None = None, filter_params: dict | None = None):
         from controllers.learned import LearnedController
+        from controllers.scan_policy import ScanPolicyController, is_scan_cnn_policy
 
+        if is_scan_cnn_policy(algo, path):
+            if filter is not None or filter_params:
+                raise ValueError(f"{path} is a scan-CNN policy: it reads lidar ranges, no belief, so filter= "
+                                 "does not apply")
+            return ScanPolicyController(algo, path, device=device)
         return LearnedController(algo, path, device=device, filter=filter, **(filter_params or {}))
 
     build.__doc__ = (f"a saved {algo.upper()} policy: path (default: the shipped one, if any), device, and the "
-                     "belief filter its features are computed from")
+                     "belief filter its features are computed from (a scan-CNN policy takes none)")
     return build
 
 

@@ -25,6 +25,28 @@ def env_kwargs(config: TrainConfig) -> dict:
     return kwargs
 
 
+def _wrapper(config: TrainConfig):
+    """The observation wrapper of each training env: `ScanObservation` for the scan CNN, else none."""
+    if config.features != "cnn1d":
+        return None
+    from dock_env.scan_observation import ScanObservation
+
+    return ScanObservation
+
+
+def training_lidar(config: TrainConfig) -> LidarSpec:
+    """The LidarSpec of the training envs."""
+    return env_kwargs(config).get("lidar", LidarSpec())
+
+
+def scan_extractor_record(config: TrainConfig) -> dict:
+    """The cnn1d policy's `controllers.scan_cnn.extractor_record` under ``config``."""
+    from controllers.scan_cnn import extractor_record
+
+    return extractor_record(training_lidar(config), config.net_arch, config.log_std_init, config.cnn_channels,
+                            config.cnn_hidden)
+
+
 def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
     """A picklable-free factory for one monitored, adapted CurriculumEnv."""
 
@@ -37,7 +59,7 @@ def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
                             curriculum_start=config.curriculum_start, distance_start=config.distance_start,
                             tolerance_start=config.tolerance_start if training else 1.0,
                             tolerance_end=config.tolerance_end if training else 1.0,
-                            progress=0.0 if training else 1.0,
+                            progress=0.0 if training else 1.0, wrapper=_wrapper(config),
                             **env_kwargs(config))
         return Monitor(PolicyAdapterWrapper(env, config.deadzone), info_keywords=("is_success",))
 
@@ -57,7 +79,8 @@ def build_vec_env(config: TrainConfig, n_envs: int, training: bool = True, scena
 def normalize(config: TrainConfig, venv, training: bool):
     from stable_baselines3.common.vec_env import VecNormalize
 
-    keys = ["observation"] if config.observation == "goal" else None
+    # goal: the estimate features only; cnn1d: odometry only (ScanCNN maps the ranges itself, commands are in [-1, 1])
+    keys = ["observation"] if config.observation == "goal" else ["odometry"] if config.features == "cnn1d" else None
     if training:
         return VecNormalize(venv, norm_obs=True, norm_reward=config.algo == "ppo", gamma=config.gamma,
                             norm_obs_keys=keys)
@@ -78,16 +101,21 @@ def build_model(config: TrainConfig, venv):
     import torch
     from stable_baselines3 import PPO, SAC, HerReplayBuffer
 
-    policy = "MultiInputPolicy" if config.observation == "goal" else "MlpPolicy"
+    policy = "MultiInputPolicy" if config.observation == "goal" or config.features == "cnn1d" else "MlpPolicy"
     arch = list(config.net_arch)
     lr = _Linear(config.learning_rate) if config.lr_schedule == "linear" else config.learning_rate
     if config.algo == "ppo":
+        if config.features == "cnn1d":
+            from controllers.scan_cnn import policy_kwargs
+
+            kwargs = policy_kwargs(scan_extractor_record(config))
+        else:
+            kwargs = {"net_arch": {"pi": arch, "vf": arch}, "activation_fn": torch.nn.Tanh,
+                      "log_std_init": config.log_std_init}
         return PPO(policy, venv, learning_rate=lr, n_steps=config.n_steps,
                    batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
                    gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
-                   policy_kwargs={"net_arch": {"pi": arch, "vf": arch}, "activation_fn": torch.nn.Tanh,
-                                  "log_std_init": config.log_std_init},
-                   seed=config.seed, device="cpu", verbose=0)
+                   policy_kwargs=kwargs, seed=config.seed, device="cpu", verbose=0)
     her: dict[str, Any] = {"replay_buffer_class": HerReplayBuffer,
            "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"}} if config.her else {}
     return SAC(policy, venv, learning_rate=lr, buffer_size=config.buffer_size,

@@ -9,7 +9,7 @@ from pathlib import Path
 from controllers.policy_io import ALGOS
 from dock_env.env import OBSERVATION_MODES
 from experiments.io import manifest, write_json
-from experiments.training.config import TrainConfig
+from experiments.training.config import FEATURE_NETWORKS, TrainConfig
 from experiments.training.run import train
 from experiments.training.throughput import measure_throughput
 
@@ -41,6 +41,10 @@ _HELP = {
     "normalize": "VecNormalize observations",
     "deadzone": "action dead zone width (stop = outputs within it)",
     "net_arch": "comma-separated hidden layer sizes of the policy (and value) network",
+    "features": "policy input network: mlp, or cnn1d (a 1-D CNN over the ranges of ScanObservation, with "
+                "odometry and the last command; needs --obs scan --algo ppo; controllers/scan_cnn.py)",
+    "cnn_channels": "cnn1d: comma-separated output channels of the conv layers (the first strides 4, the others 2)",
+    "cnn_hidden": "cnn1d: width of the layer after the convolutions",
     "learning_rate": "initial learning rate",
     "lr_schedule": "linear (decay to 0) or constant",
     "gamma": "discount factor",
@@ -94,10 +98,12 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
             kwargs["choices"] = ALGOS
         elif f.name == "observation":
             kwargs["choices"] = OBSERVATION_MODES
+        elif f.name == "features":
+            kwargs["choices"] = FEATURE_NETWORKS
         if isinstance(default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
         elif isinstance(default, tuple):
-            kind = int if f.name == "net_arch" else str
+            kind = int if f.name in ("net_arch", "cnn_channels") else str
             parser.add_argument(flag, type=_tuple_parser(kind), **kwargs)
         else:
             parser.add_argument(flag, type=type(default), **kwargs)

@@ -13,6 +13,8 @@ from dock_env import LidarSpec
 from dock_env.env import OBSERVATION_MODES
 from dock_env.validation import bounded, validate
 
+FEATURE_NETWORKS = ("mlp", "cnn1d")
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -42,6 +44,9 @@ class TrainConfig:
     normalize: bool = bounded(True)
     deadzone: float = bounded(DEFAULT_DEADZONE, ge=0, lt=1)
     net_arch: tuple[int, ...] = (64, 64)
+    features: str = "mlp"  # the policy's input network: "mlp" (SB3's default) or "cnn1d" (controllers.scan_cnn)
+    cnn_channels: tuple[int, ...] = (8, 16, 16, 8)  # cnn1d: output channels of each conv layer
+    cnn_hidden: int = bounded(64, ge=1)  # cnn1d: width of the layer after the convolutions
     learning_rate: float = bounded(3e-4, gt=0)
     lr_schedule: str = "linear"  # "linear": decays to 0 over training; or "constant"
     gamma: float = bounded(0.99, gt=0, le=1)
@@ -89,6 +94,12 @@ class TrainConfig:
             bad = sorted(set(names) - set(dock_env.SCENARIOS))
             if bad:
                 raise ValueError(f"unknown scenario(s) {bad}; valid: {', '.join(dock_env.SCENARIOS)}")
+        if self.features not in FEATURE_NETWORKS:
+            raise ValueError(f"unknown features {self.features!r}; valid: {', '.join(FEATURE_NETWORKS)}")
+        if self.features == "cnn1d" and (self.observation != "scan" or self.algo != "ppo"):
+            raise ValueError("TrainConfig.features='cnn1d' needs observation='scan' and algo='ppo'")
+        if not self.cnn_channels or any(not isinstance(n, int) or n < 1 for n in self.cnn_channels):
+            raise ValueError(f"TrainConfig.cnn_channels must be positive ints, got {self.cnn_channels!r}")
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
             raise ValueError(f"TrainConfig.net_arch must be positive ints, got {self.net_arch!r}")
 

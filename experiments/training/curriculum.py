@@ -30,6 +30,7 @@ class CurriculumEnv(gym.Env):
 
     With ``curriculum`` off: the task's start distance, the full offset range, the tolerance times
     ``tolerance_end`` and any scenario. An explicit ``options={"start_offset": ...}`` overrides the draw.
+    ``wrapper`` (e.g. `dock_env.scan_observation.ScanObservation`) wraps each scenario's env.
     """
 
     metadata = {"render_modes": [], "render_fps": 10}
@@ -37,10 +38,12 @@ class CurriculumEnv(gym.Env):
     def __init__(self, scenarios=("SC",), observation: str = "estimate", localizer="oracle",
                  start_y_max: float = 0.10, start_yaw_max: float = math.radians(20.0), curriculum: bool = False,
                  curriculum_fraction: float = 0.3, curriculum_start: float = 0.25, distance_start: float = 0.5,
-                 tolerance_start: float = 1.0, tolerance_end: float = 1.0, progress: float = 1.0, **env_kwargs):
+                 tolerance_start: float = 1.0, tolerance_end: float = 1.0, progress: float = 1.0,
+                 wrapper=None, **env_kwargs):
         self.scenarios = tuple(scenarios)
-        self.envs = [gym.make(dock_env.ENV_ID, scenario=s, observation=observation, localizer=localizer,
-                              **env_kwargs) for s in self.scenarios]
+        wrap = wrapper or (lambda env: env)
+        self.envs = [wrap(gym.make(dock_env.ENV_ID, scenario=s, observation=observation, localizer=localizer,
+                                   **env_kwargs)) for s in self.scenarios]
         first = cast(CartDockEnv, self.envs[0].unwrapped)
         self.observation_space, self.action_space = self.envs[0].observation_space, self.envs[0].action_space
         self.observation_mode, self.task, self.robot = first.observation_mode, first.task, first.robot

@@ -12,7 +12,13 @@ from controllers.base import EnvBinding
 from controllers.learned import FEATURE_NAMES
 from controllers.policy_io import FEATURES_VERSION, write_policy
 from experiments.io import git_commit, manifest, write_json
-from experiments.training.build import build_model, build_vec_env, curriculum_callback, normalize
+from experiments.training.build import (
+    build_model,
+    build_vec_env,
+    curriculum_callback,
+    normalize,
+    scan_extractor_record,
+)
 from experiments.training.config import TrainConfig, train_config_record
 
 
@@ -27,8 +33,11 @@ def tensorboard_available() -> bool:
 def policy_config(config: TrainConfig, binding: EnvBinding) -> dict:
     """What `controllers.learned.LearnedController` reads beside the model zip; ``binding`` is
     the training env's (its stop distance, control period and drive limits)."""
-    return {"algo": config.algo, "observation": config.observation, "features_version": FEATURES_VERSION,
-            "features": list(FEATURE_NAMES) if config.observation != "scan" else "scan ranges",
+    cnn = {"features_extractor": scan_extractor_record(config)} if config.features == "cnn1d" else {}
+    features = ("ScanObservation: ranges, odometry, command" if cnn else "scan ranges"
+                if config.observation == "scan" else list(FEATURE_NAMES))
+    return {**cnn, "algo": config.algo, "observation": config.observation, "features_version": FEATURES_VERSION,
+            "features": features,
             "deadzone": config.deadzone, "normalize": config.normalize, "her": config.her,
             "net_arch": list(config.net_arch),
             "task": {"stop_distance": binding.stop_distance, "control_dt": binding.dt},

@@ -1,0 +1,108 @@
+"""A policy that docks from raw lidar ranges (`controllers.scan_cnn.ScanCNN`), with no localizer.
+
+Observation: `dock_env.scan_observation.ScanObservation`'s Dict (ranges of every unit, measured odometry, the last
+command), which the controller makes of any CartDock env it acts in: ``wrap_env(env)``, which
+`controllers.run_trial` calls, so a study env built for the estimate-based controllers serves it
+unchanged (its localizer, if any, still runs and is recorded, but the policy never reads it).
+Odometry and the last command sit beside the ranges, in a Dict rather than one concatenated
+vector, so that VecNormalize scales the odometry (``obs_normalization`` in the policy JSON) and
+leaves the ranges, which the extractor maps itself, alone: per-beam statistics would break the
+convolution's translation equivariance (the body-blocked beams, always ``range_max``, would also
+get a zero variance).
+
+Actions: the dead zone of `controllers.learned.apply_deadzone`, as for every learned policy. No
+"wait for the first estimate" rule: there is no estimate; the policy sees the cart or not.
+
+The policy JSON's ``features_extractor`` (`controllers.scan_cnn.extractor_record`) rebuilds the
+network (`controllers.scan_cnn.policy_kwargs`); `controllers.make("ppo", path=...)` picks this
+class for a JSON that has one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers import policy_io
+from controllers.base import BatchedController, EnvBinding
+from controllers.learned import DEFAULT_DEADZONE, apply_deadzone
+from dock_env.scan_observation import SCAN_OBSERVATION_KEYS, ScanObservation
+
+
+def is_scan_cnn_policy(algo: str, path=None) -> bool:
+    """True if the saved ``algo`` policy at ``path`` (default: the shipped one) records a features extractor."""
+    zip_path = policy_io.resolve_policy_path(algo, path)
+    return "features_extractor" in policy_io.read_config(zip_path, algo)
+
+
+class ScanPolicyController(BatchedController):
+    """A saved scan-CNN policy behind the controllers' ``predict`` contract.
+
+    ``predict(obs)`` takes a `ScanObservation` Dict, one (ranges (U, n)) or a batch (ranges
+    (b, U, n)); the policy keeps no state between calls (the last command is in the observation).
+    """
+
+    observation_layout = "ScanObservation"
+
+    def __init__(self, algo: str = "ppo", path=None, device: str = "cpu"):
+        super().__init__()
+        from controllers.scan_cnn import policy_kwargs
+
+        self.path = policy_io.resolve_policy_path(algo, path)
+        self.config = policy_io.read_config(self.path, algo)
+        if "features_extractor" not in self.config:
+            raise ValueError(f"{self.path} records no features_extractor: not a scan-CNN policy "
+                             "(controllers.make loads it as a LearnedController)")
+        self.algo, self.extractor = algo, self.config["features_extractor"]
+        self.scan_shape = tuple(self.extractor["scan_shape"])
+        self.observation_mode = "scan"
+        self.deadzone = float(self.config.get("deadzone", DEFAULT_DEADZONE))
+        self.model = policy_io.load_model(algo, self.path, device, policy_kwargs=policy_kwargs(self.extractor))
+        self.normalizer = policy_io.load_normalizer(self.config, self.path) if self.config.get("normalize") else None
+
+    def __repr__(self) -> str:
+        return f"ScanPolicyController(algo={self.algo!r}, path={str(self.path)!r})"
+
+    def wrap_env(self, env):
+        """``env`` as this policy observes it: a `ScanObservation` of it (``env`` itself if it is one);
+        ValueError if its lidars are not those the policy was trained with."""
+        wrapped = env if isinstance(env, ScanObservation) else ScanObservation(env)
+        spec = wrapped.unwrapped.lidar_spec
+        kwargs = self.extractor["kwargs"]
+        if wrapped.scan_shape != self.scan_shape:
+            raise ValueError(f"{self.path.name} was trained on {self.scan_shape[0]} lidar units x "
+                             f"{self.scan_shape[1]} beams (LidarSpec.mounts, LidarSpec.n_beams); the env has "
+                             f"{wrapped.scan_shape[0]} x {wrapped.scan_shape[1]}")
+        for field in ("range_min", "range_max"):
+            if not np.isclose(getattr(spec, field), kwargs[field]):
+                raise ValueError(f"{self.path.name} was trained with LidarSpec.{field} = {kwargs[field]}, the env "
+                                 f"has {getattr(spec, field)}")
+        return wrapped
+
+    def _check_binding(self, binding: EnvBinding) -> None:
+        policy_io.check_trained_specs(self.config, self.path, binding)
+
+    def _batch(self, observation) -> tuple[dict, bool]:
+        if not isinstance(observation, dict) or set(observation) != set(SCAN_OBSERVATION_KEYS):
+            keys = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
+            raise ValueError(f"observation must be a ScanObservation Dict with keys {list(SCAN_OBSERVATION_KEYS)}, "
+                             f"got {keys} (wrap the env with controller.wrap_env(env); run_trial does)")
+        obs = {k: np.nan_to_num(np.asarray(v, dtype=np.float32)) for k, v in observation.items()}
+        single = obs["ranges"].shape == self.scan_shape
+        if not single and obs["ranges"].shape[1:] != self.scan_shape:
+            raise ValueError(f"observation['ranges'] must have shape {self.scan_shape} or a batch of them, "
+                             f"got {obs['ranges'].shape}")
+        n = 1 if single else len(obs["ranges"])
+        batch = {k: v.reshape(n, *v.shape[(0 if single else 1):]) for k, v in obs.items()}
+        for key in ("odometry", "command"):
+            if batch[key].shape != (n, 2):
+                raise ValueError(f"observation[{key!r}] must have shape (2,) per row, got {obs[key].shape}")
+        return batch, single
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        self.bound  # noqa: B018 (raises if unbound)
+        batch, single = self._batch(observation)
+        x = self.normalizer(batch) if self.normalizer is not None else batch
+        raw, _ = self.model.predict(x, deterministic=deterministic)
+        raw = np.nan_to_num(np.asarray(raw, dtype=np.float64).reshape(-1, 2), nan=0.0, posinf=1.0, neginf=-1.0)
+        actions = apply_deadzone(raw, self.deadzone).astype(np.float32)
+        return (actions[0] if single else actions), state
