@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -87,7 +86,7 @@ class ScanCNN(BaseFeaturesExtractor):
             raise ValueError(f"ScanCNN needs n_beams divisible by its total stride {stride}, got {n_beams}")
         if not 0 < range_min < range_max:
             raise ValueError(f"ScanCNN needs 0 < range_min < range_max, got {range_min}, {range_max}")
-        side = sum(int(np.prod(observation_space[k].shape)) for k in SIDE_KEYS)
+        side = sum(math.prod(observation_space[k].shape or ()) for k in SIDE_KEYS)
         super().__init__(observation_space, features_dim=int(hidden) + side)
         layers: list[nn.Module] = []
         previous = n_units

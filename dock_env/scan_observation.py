@@ -43,10 +43,10 @@ class ScanObservation(gym.Wrapper):
         spec, robot = base.lidar_spec, base.robot
         self.range_max = float(spec.range_max)
         self.scan_shape = (len(spec.mounts), spec.n_beams)
-        odometry_high = np.array([2 * robot.v_max, 2 * robot.omega_max], dtype=np.float32)
+        self._odometry_high = np.array([2 * robot.v_max, 2 * robot.omega_max], dtype=np.float32)
         self.observation_space = spaces.Dict({
             "ranges": spaces.Box(0.0, self.range_max, self.scan_shape, np.float32),
-            "odometry": spaces.Box(-odometry_high, odometry_high, dtype=np.float32),
+            "odometry": spaces.Box(-self._odometry_high, self._odometry_high, dtype=np.float32),
             "command": spaces.Box(-1.0, 1.0, (2,), np.float32),
         })
         self._command = np.zeros(2, dtype=np.float32)
@@ -57,9 +57,8 @@ class ScanObservation(gym.Wrapper):
 
     def _observe(self, info: dict) -> dict:
         ranges = self.sensing.scan.ranges
-        space = cast(spaces.Dict, self.observation_space)
-        odometry = np.clip(np.asarray(info["odometry"], dtype=np.float32), space["odometry"].low,
-                           space["odometry"].high)
+        odometry = np.clip(np.asarray(info["odometry"], dtype=np.float32), -self._odometry_high,
+                           self._odometry_high)
         return {"ranges": np.where(np.isfinite(ranges), ranges, self.range_max).astype(np.float32),
                 "odometry": odometry, "command": self._command.copy()}
 

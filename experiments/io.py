@@ -68,6 +68,8 @@ OUTPUTS = (
     (REALISM_CSV, "cartdock realism: success and stop errors per profile, localizer, controller, de-skew"),
     ("envelope.json", "cartdock sweep: the docking envelope per method (rates, Wilson intervals, region)"),
     ("envelope.md", "cartdock sweep: the same table in Markdown"),
+    ("scan_comparison.json", "experiments.scan_comparison: the scan-CNN policy against PPO and PID on GR"),
+    ("scan_comparison.md", "experiments.scan_comparison: the same table in Markdown"),
 )
 
 

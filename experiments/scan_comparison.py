@@ -32,22 +32,25 @@ import statistics
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from experiments.io import manifest, write_atomic, write_json
 from experiments.learned import learned_table, learned_trials
+from experiments.protocol import CONDITIONS, run_trials
 from experiments.stats.descriptive import wilson_interval
 
 LOCALIZER = "gr"
 METHODS = ("gr/pid", "gr/ppo", "scan/ppo")
+ERROR_COLUMNS = (("x_err_mm", 1), ("y_err_mm", 1), ("yaw_err_deg", 2))
 
 
 def comparison_trials(policy: str | Path, reps: int = 3, base_seed: int = 0, quick: bool = False,
                       conditions: Sequence[str] = ("paper", "hard")) -> dict[str, list]:
     """{sub-study: trial specs}: PID and the shipped PPO in ``estimate``, the scan policy in ``scan``."""
-    common = {"localizers": (LOCALIZER,), "reps": reps, "base_seed": base_seed, "quick": quick,
+    common: dict[str, Any] = {"localizers": (LOCALIZER,), "reps": reps, "base_seed": base_seed, "quick": quick,
               "conditions": conditions}
     return {"estimate": learned_trials("ppo", baselines=("pid",), **common),
             "scan": learned_trials("ppo", baselines=(), path=str(policy), **common)}
@@ -125,7 +128,8 @@ def _error(stats: dict, column: str, digits: int) -> str:
 def comparison_markdown(table: dict, compute: dict, training: dict) -> str:
     lines = ["| set | method | success (Wilson 95 %) | collisions | x_err mm | y_err mm | yaw_err deg | "
              "time to stop s | ms per step: localizer + policy |", "|---|---|---|---|---|---|---|---|---|"]
-    for condition, by_method in table.items():
+    for condition in sorted(table, key=CONDITIONS.index):
+        by_method = table[condition]
         for method in METHODS:
             if method not in by_method:
                 continue
@@ -133,9 +137,10 @@ def comparison_markdown(table: dict, compute: dict, training: dict) -> str:
             low, high = s["wilson_95"]
             t = f"{s['time_to_dock_s']['median']:.1f}" if s["time_to_dock_s"] else "-"
             policy_ms = compute[method.split("/")[1] if method != "scan/ppo" else "scan"]
-            lines.append(f"| {condition} | {method} | {s['successes']}/{s['n']} ({100 * low:.0f}-{100 * high:.0f} %) | "
-                         f"{100 * s['collision_rate']:.0f} % | {_error(s, 'x_err_mm', 1)} | {_error(s, 'y_err_mm', 1)} | "
-                         f"{_error(s, 'yaw_err_deg', 2)} | {t} | {s['localizer_ms_median']:.2f} + {policy_ms:.2f} |")
+            errors = " | ".join(_error(s, column, digits) for column, digits in ERROR_COLUMNS)
+            lines.append(f"| {condition} | {method} | {s['successes']}/{s['n']} ({100 * low:.0f}-{100 * high:.0f} %) "
+                         f"| {100 * s['collision_rate']:.0f} % | {errors} | {t} | "
+                         f"{s['localizer_ms_median']:.2f} + {policy_ms:.2f} |")
     lines += ["", "Stop errors over the successful trials: mean ± sd (largest |e|); time to stop: median.", "",
               "| policy | timesteps | training wall time | steps/s | last evaluation success |",
               "|---|---|---|---|---|"]
@@ -153,7 +158,6 @@ def run_comparison(policy: str | Path, out: str | Path, reps: int = 3, jobs: int
     """Run (or resume) the comparison into ``out``; returns the scan_comparison.json record."""
     import controllers
     from controllers.scan_policy import ScanPolicyController
-    from experiments.protocol import run_trials
 
     out = Path(out)
     scan = controllers.make("ppo", path=policy)
@@ -177,7 +181,8 @@ def run_comparison(policy: str | Path, out: str | Path, reps: int = 3, jobs: int
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments.scan_comparison", description=__doc__.split("\n")[0])
-    parser.add_argument("--policy", required=True, help="the scan-CNN policy's model zip (cartdock train --features cnn1d)")
+    parser.add_argument("--policy", required=True,
+                        help="the scan-CNN policy's model zip (cartdock train --features cnn1d)")
     parser.add_argument("--out", default="results/scan_comparison", help="results folder (default: %(default)s)")
     parser.add_argument("--reps", type=int, default=3, help="repetitions per start (default: 3)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1)")

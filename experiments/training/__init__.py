@@ -31,7 +31,9 @@ What a run does:
 Training uses the oracle localizer by default (truth plus noise, no scan to cast or register,
 so thousands of steps per second); its noise and dropouts are parameters so the policy meets
 estimate noise and gaps like a real localizer's. ``--her`` trains SAC with a HerReplayBuffer on
-the goal-conditioned observation (``--obs goal``).
+the goal-conditioned observation (``--obs goal``). ``--obs scan --features cnn1d`` trains PPO from
+raw lidar ranges with the 1-D CNN of `controllers.scan_cnn` (observation:
+`dock_env.scan_observation.ScanObservation`; policy: `controllers.scan_policy`).
 """
 
 from __future__ import annotations
