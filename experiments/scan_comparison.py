@@ -81,13 +81,18 @@ def predict_ms(controller, steps: int = 100, scenario: str = "DC", seed: int = 0
 
 
 def training_record(controller) -> dict:
-    """Timesteps, wall time and throughput of a policy's training (its JSON's ``training``), and the
-    evaluation curve (timesteps, success rate) if the run's ``eval/evaluations.npz`` is beside it."""
-    record = dict(controller.config.get("training", {}))
+    """Timesteps, wall time and throughput of a policy's training (its JSON's ``training``; a
+    checkpoint's or best model's JSON has its ``timesteps`` only), and the evaluation curve
+    (timesteps, success rate) if the run's ``eval/evaluations.npz`` is beside it or one folder up
+    (``checkpoints/``, ``best/``)."""
+    config = controller.config
+    record = dict(config.get("training") or {"timesteps": config.get("timesteps")})
     keep = {k: record[k] for k in ("command", "timesteps", "wall_time_s", "steps_per_s", "final_eval_success_rate")
             if k in record}
-    curve = Path(controller.path).parent / "eval" / "evaluations.npz"
-    if curve.is_file():
+    run = Path(controller.path).parent
+    curves = [folder / "eval" / "evaluations.npz" for folder in (run, run.parent)]
+    curve = next((c for c in curves if c.is_file()), None)
+    if curve is not None:
         with np.load(curve) as data:
             if "successes" in data:
                 keep["eval_curve"] = [[int(t), float(np.mean(s))] for t, s in zip(data["timesteps"],
