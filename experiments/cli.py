@@ -409,9 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_backend_arguments(sweep)
     sweep.set_defaults(func=_sweep)
 
-    from experiments.training import add_train_arguments
-
     from experiments.robustness_cli import add_parser as add_robustness
+    from experiments.training import add_train_arguments
 
     add_robustness(sub).set_defaults(func=_robustness)
 
@@ -470,6 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # What the commands raise for bad input: one line, exit status 2 (anything else is a bug: traceback).
 INPUT_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, FileExistsError)
+RESUMABLE_COMMANDS = ("paper", "filters", "learned", "realism", "sensitivity", "sweep", "robustness")
 
 
 def _error_text(exc: BaseException) -> str:
@@ -482,7 +482,7 @@ def _interrupted_text(args: argparse.Namespace | None, exc: KeyboardInterrupt) -
     message = getattr(exc, "message", None)  # a protocol.StudyInterrupted knows what it saved
     if message:
         return message
-    if args is not None and args.command in ("paper", "filters", "learned", "realism", "sensitivity", "sweep", "robustness"):
+    if args is not None and args.command in RESUMABLE_COMMANDS:
         from experiments.paper import saved_trials
 
         saved, total = saved_trials(args.out)

@@ -9,6 +9,7 @@ def ray_instance():
     ray = pytest.importorskip("ray")
     from experiments.ray_backend import OBJECT_STORE_BYTES
 
-    ray.init(address="local", num_cpus=2, object_store_memory=OBJECT_STORE_BYTES, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, object_store_memory=OBJECT_STORE_BYTES, include_dashboard=False,
+             log_to_driver=False)
     yield ray
     ray.shutdown()
