@@ -42,6 +42,17 @@ default w = 0.3: with PPO's initial action noise (sigma = e^-1 = 0.37) a stop is
 both axes with probability ~0.3 per step near a zero mean; our runs with w = 0.1 and 0.2 learned
 to approach the cart and then hover without ever stopping. Small commands stay available: the
 map is continuous and onto [-1, 1] outside the dead zone.
+
+Residual policies (``residual = (b_v, b_omega)`` in the policy JSON, `ResidualAction`): the command
+is PID's (`controllers.pid`, default gains, bound to the same env, with its own belief stage) plus a
+bounded learned correction,
+
+    a = clip(a_pid + b * a', -1, 1),   b = (b_v, b_omega) in action units,
+
+and exactly PID's command (zero) once PID has latched its stop, is lost or has no belief yet: the
+stop decision and the lateral control are PID's, the policy learns the speed profile and trims.
+With the dead zone, "no correction" is a set of outputs of width 2w, so a fresh policy starts
+close to PID.
 """
 
 from __future__ import annotations
@@ -55,6 +66,7 @@ from gymnasium import spaces
 
 from controllers import belief, policy_io
 from controllers.base import BatchedController, EnvBinding
+from controllers.pid import PIDDockingController
 from dock_env.env import DESIRED_GOAL, CartDockEnv
 
 FEATURE_NAMES = ("has_belief", "fresh", "x_s", "y_s", "cos_yaw_s", "sin_yaw_s", "odom_v", "odom_omega",
@@ -119,6 +131,42 @@ class EstimateFeatures:
         return np.array([x, y, math.cos(yaw), math.sin(yaw)], dtype=np.float32)
 
 
+class ResidualAction:
+    """a = clip(a_pid + b a', -1, 1), PID's own command where it holds (stop latched, lost, no belief).
+
+    Holds one `PIDDockingController` (a slot per batch row, as every controller); ``base(obs,
+    episode_start)`` must see every observation once, in order, before ``combine``."""
+
+    HOLD_PHASES = ("stop", "lost", "done")
+
+    def __init__(self, bound):
+        bound = np.asarray(bound, dtype=np.float64).reshape(-1)
+        if bound.shape != (2,) or not np.all(np.isfinite(bound)) or np.any(bound <= 0) or np.any(bound > 2):
+            raise ValueError(f"residual bound must be two numbers in (0, 2] (b_v, b_omega), got {bound.tolist()}")
+        self.bound = bound
+        self.pid = PIDDockingController()
+        self._base = np.zeros((0, 2))
+
+    def bind(self, env_or_binding) -> None:
+        pid = self.pid
+        pid.binding = env_or_binding if isinstance(env_or_binding, EnvBinding) else EnvBinding.of(env_or_binding)
+        pid.reset()
+
+    def base(self, obs, episode_start) -> np.ndarray:
+        """PID's commands for a batch of raw observations, shape (n, 2)."""
+        actions, _ = self.pid.predict(np.asarray(obs, dtype=np.float64).reshape(-1, np.shape(obs)[-1]),
+                                      episode_start=episode_start)
+        self._base = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
+        return self._base
+
+    def combine(self, corrections: np.ndarray) -> np.ndarray:
+        """PID's last commands plus ``corrections`` (dead-zoned policy outputs, (n, 2)) times the bound."""
+        out = np.clip(self._base + self.bound * np.asarray(corrections).reshape(-1, 2), -1.0, 1.0)
+        hold = [ep.phase in self.HOLD_PHASES or ep.belief.pose is None for ep in self.pid._slots]
+        out[hold] = self._base[hold]
+        return out
+
+
 def feature_space() -> spaces.Box:
     return spaces.Box(-FEATURE_BOUND, FEATURE_BOUND, (EstimateFeatures.n_features,), np.float32)
 
@@ -130,11 +178,17 @@ class PolicyAdapterWrapper(gym.Wrapper):
     belief stage's filter (None: raw) the features are computed from.
     """
 
-    def __init__(self, env: gym.Env, deadzone: float = DEFAULT_DEADZONE, filter: str | None = None):
+    def __init__(self, env: gym.Env, deadzone: float = DEFAULT_DEADZONE, filter: str | None = None,
+                 residual=None):
         super().__init__(env)
         self.mode = cast(CartDockEnv, env.unwrapped).observation_mode
         self.deadzone = float(deadzone)
         self._features = EstimateFeatures(EnvBinding.of(env), filter)
+        if residual is not None and self.mode != "estimate":
+            raise ValueError("a residual policy needs observation='estimate' (PID reads the estimate vector)")
+        self.residual = None if residual is None else ResidualAction(residual)
+        if self.residual is not None:
+            self.residual.bind(env)
         if self.mode == "estimate":
             self.observation_space = feature_space()
         elif self.mode == "goal":
@@ -144,7 +198,9 @@ class PolicyAdapterWrapper(gym.Wrapper):
                                                   "achieved_goal": goals["achieved_goal"],
                                                   "desired_goal": goals["desired_goal"]})
 
-    def _adapt(self, obs):
+    def _adapt(self, obs, start: bool = False):
+        if self.residual is not None:
+            self.residual.base(obs, np.array([start]))
         if self.mode == "scan":
             return obs
         if self.mode == "goal":
@@ -154,10 +210,12 @@ class PolicyAdapterWrapper(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._features.reset()
-        return self._adapt(obs), info
+        return self._adapt(obs, start=True), info
 
     def step(self, action):
         command = apply_deadzone(action, self.deadzone)
+        if self.residual is not None:
+            command = self.residual.combine(command)[0]
         if self.mode != "scan" and self._features.must_wait:
             command = np.zeros(2)
         obs, reward, terminated, truncated, info = self.env.step(command)
@@ -172,7 +230,9 @@ class LearnedController(BatchedController):
     ``predict(obs, state=None, episode_start=None, deterministic=True)`` takes the env's raw
     observation, one (shape (7,) in 'estimate' mode) or a batch ((n, 7)); it keeps one feature
     state per batch slot. Actions are float32, finite, in [-1, 1]. ``filter`` picks the belief
-    stage the features are computed from (None: raw, as the shipped policy was trained).
+    stage the features are computed from (None: the one the policy was trained on, its JSON's
+    ``belief``; raw if it records none). A residual policy (JSON ``residual``) adds its correction
+    to PID's command (`ResidualAction`).
 
     Bound to an env (``bind(env)``), its features are relative to that env's stop frame S, so a
     policy follows a changed ``TaskSpec.stop_distance``; a control period or drive limits other
@@ -184,7 +244,10 @@ class LearnedController(BatchedController):
         super().__init__()
         zip_path = policy_io.resolve_policy_path(algo, path)
         self.config = policy_io.read_config(zip_path, algo)
+        filter = filter or self.config.get("belief")  # None: the belief it was trained on (raw if none recorded)
         self.algo, self.path, self.filter_name, self._filter_params = algo, zip_path, filter, filter_params
+        residual = self.config.get("residual")
+        self.residual = ResidualAction(residual) if residual else None
         belief.BeliefStage(filter, AGE_CAP, **filter_params)  # validate the filter now
         self.observation_mode = self.config.get("observation", "estimate")
         self.deadzone = float(self.config.get("deadzone", DEFAULT_DEADZONE))
@@ -209,6 +272,19 @@ class LearnedController(BatchedController):
                 raise ValueError(f"{self.path.name} was trained with {field} = {value}, the env has "
                                  f"{getattr(binding, name)}; retrain the policy for this env")
 
+    def bind(self, env) -> BatchedController:
+        super().bind(env)
+        if self.residual is not None:
+            self.residual.bind(self.bound)
+        return self
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        if self.residual is not None:  # PID sees the observation first (its slots follow episode_start)
+            self.bound  # noqa: B018 (raises if unbound)
+            obs = observation["observation"] if isinstance(observation, dict) else observation
+            self.residual.base(obs, episode_start)
+        return super().predict(observation, state, episode_start, deterministic)
+
     def _new_slot(self) -> EstimateFeatures:
         return EstimateFeatures(self.bound, self.filter_name, **self._filter_params)
 
@@ -217,6 +293,8 @@ class LearnedController(BatchedController):
         raw = np.nan_to_num(np.asarray(raw, dtype=np.float64).reshape(len(batch), 2), nan=0.0, posinf=1.0,
                             neginf=-1.0)
         actions = apply_deadzone(raw, self.deadzone)
+        if self.residual is not None:
+            actions = self.residual.combine(actions)
         if self.observation_mode != "scan":
             actions[[slot.must_wait for slot in slots]] = 0.0
         for slot, action in zip(slots, actions, strict=True):

@@ -1,4 +1,4 @@
-"""CartDock-v0: dock a differential-drive robot under a passive cart from 2D lidar scans.
+"""CartDock (v0, v1, v2): dock a differential-drive robot under a passive cart from 2D lidar scans.
 
 ## Description
 The robot starts ``TaskSpec.start_distance`` (1.36 m) in front of the mouth of a cart with two
@@ -51,6 +51,13 @@ stop outside tolerance or leaving the area. Goal mode: ``compute_reward`` =
 ``-d * control_dt + success_bonus * [within tolerance] - collision_penalty * [collision]``,
 vectorised, and exactly the step reward. ``info["reward_terms"]`` itemises every step's reward.
 
+CartDock-v2 (``reward_v2=True``) adds an accuracy bonus inside the tolerance (B_a q, q = 1 at a
+perfect stop, 0 at the tolerance's corner), a smoothness charge on action changes and the failure
+penalty on the timeout, so hovering and oscillating cost and a more accurate stop scores more;
+its goal mode keeps -d dt for progress, and ``compute_reward`` reads the goal-independent inputs
+from ``info["reward_context"]`` (collision, stopped, left_area, timeout, action_change). The
+formulas, the weights and why a hover until the timeout never beats a dock: `RewardSpec`.
+
 ## Episode end
 A stop is the end of a motion: once the robot has travelled ``TaskSpec.min_travel``, commanded
 and measured speeds below ``stop_speed``/``stop_omega`` mean it stopped (before that, a
@@ -69,7 +76,7 @@ tolerances; the dense reward then measures d toward C, and success needs both st
 ``stop_errors`` (R in S at the stop point in pin mode, else None), ``phase`` ("approach" until the
 robot's front passes the mouth, then "entering", "to_pin" in pin mode, finally "docked" or
 "failed"), ``is_success``,
-``collision``, ``reward_terms``; at reset also ``navigation_prior`` (a `PosePrior` of C in R: the
+``collision``, ``reward_terms``, ``reward_context`` (after a step); at reset also ``navigation_prior`` (a `PosePrior` of C in R: the
 truth plus the navigation stack's error, `TaskSpec.prior_sigma_xy`/``prior_sigma_yaw``); the
 localization stage adds ``estimate`` (CartEstimate | None)
 and ``loc_ms`` (localizer wall time, ms).
@@ -83,7 +90,10 @@ with ``estimate(points)``, or None; it goes to the localization stage, every oth
 this class. ``reset(options=...)``: ``start_offset`` = (y m, yaw rad) fixes the start offset,
 ``start_distance`` (m, robot centre to the mouth) and ``tolerance_scale`` (multiplies tol_x,
 tol_y, tol_yaw) change the task of that episode only (``env.unwrapped.episode_task``), e.g.
-for training curricula.
+for training curricula; ``robot`` (a RobotSpec: drive, mass, odometry) and ``lidar`` (a LidarSpec:
+noise, dropouts, resolution) replace the env's specs for that episode only
+(``env.unwrapped.episode_robot``), e.g. for domain randomisation; they must keep the body, the
+speed limits, the mounts and the range (and n_beams with ``observation="scan"``).
 
 ## Version history
 * v0: initial release. The localizer moved from ``step`` into the localization stage without
@@ -91,6 +101,9 @@ for training curricula.
 * v1: the 'estimate' vector (also in the goal Dict) carries ``est_age`` (index 7), so a belief
   stage can carry a delayed estimate (localizer latency, rotating-scan span) to the present.
   Everything else as v0.
+* v2: the reward of `RewardSpec`'s v2 formula (accuracy inside the tolerance, smoothness, timeout);
+  observations, dynamics and trajectories as v1. The default id (``dock_env.ENV_ID``) from v2 on:
+  a reward change moves no trajectory, so studies on it give the same trials as on v1.
 """
 
 from __future__ import annotations
@@ -115,22 +128,76 @@ from dock_env.validation import bounded, validate
 from dock_env.world import DockWorld
 
 OBSERVATION_MODES = ("estimate", "scan", "goal")
-RESET_OPTIONS = ("start_offset", "start_distance", "tolerance_scale")
+RESET_OPTIONS = ("start_offset", "start_distance", "tolerance_scale", "robot", "lidar")
+# what an episode's RobotSpec / LidarSpec (reset options) must keep: the spaces and the lidar mounts depend on them
+_FIXED_ROBOT_FIELDS = ("width", "length", "v_max", "omega_max")
+_FIXED_LIDAR_FIELDS = ("mounts", "range_max")
 _POSITION_BOUND = 20.0
 _AGE_BOUND = 10.0  # s, the largest est_age an observation reports
 
 
 @dataclass(frozen=True)
 class RewardSpec:
+    """The reward weights of every CartDock version; which terms apply is the env version's.
+
+    Notation: d = |(x, y)| + yaw_weight |yaw| the distance of the true pose of R in the target
+    frame (S; C in pin mode); a_t in [-1, 1]^2 the command of step t after clipping (a_{-1} = 0);
+    e = (x / tol_x, y / tol_y, yaw / tol_yaw) the error in units of the episode's tolerance;
+    ``success`` = stopped within tolerance without collision; ``failure`` = stopped outside
+    tolerance, or the area left; ``timeout`` = the env's own truncation (``TaskSpec.max_steps``).
+
+    v0 and v1 (dense): ``w_p (d_prev - d) - c_t + B_s [success] - P_c [collision] - F [failure]``
+    with w_p = progress_weight, c_t = time_penalty, B_s = success_bonus, P_c = collision_penalty,
+    F = failure_penalty. Goal mode: ``-d dt + B_s [within tolerance] - P_c [collision]``.
+
+    v2 (dense) adds an accuracy bonus, a smoothness charge and a timeout penalty:
+
+        r_t = w_p (d_prev - d) - c_t - c_a |a_t - a_{t-1}|^2
+              + [success] (B_s + B_a q(e)) - P_c [collision] - F [failure or timeout],
+        q(e) = 1 - |e| / sqrt(3)  in [0, 1] inside the tolerance box (|e_i| <= 1),
+
+    c_a = smoothness_penalty, B_a = accuracy_bonus. q is 1 at a perfect stop, 0 at the box's
+    corner and strictly decreasing in each |e_i|: a more accurate stop scores strictly more.
+    Hovering costs c_t a step, oscillating also c_a |Delta a|^2, and the timeout costs F.
+    Goal mode (v2): the progress term becomes ``-d dt`` (a function of the goals only, so HER can
+    relabel it); every other term as in dense mode, read from ``info["reward_context"]``.
+
+    Why a stop-and-wait (or any hover) until the timeout scores below any successful dock of the
+    same episode (dense modes). With N = max_steps, the progress terms telescope to
+    w_p (d_0 - d_end) and |Delta a|^2 <= 8, so a success at step T <= N returns at least
+    w_p d_0 - w_p d_tol - c_t T - 8 c_a T + B_s (d_tol = |(tol_x, tol_y)| + yaw_weight tol_yaw,
+    the largest d inside the tolerance), and a timeout at most w_p d_0 - c_t N - F. The dock
+    wins whenever B_s + F > w_p d_tol + 8 c_a N: CartDock-v2 checks this inequality
+    (`check_dock_beats_timeout`) and refuses weights that break it.
+    """
+
     progress_weight: float = bounded(10.0, ge=0)  # per metre of progress toward S
     yaw_weight: float = bounded(0.5, ge=0)  # metres per radian in the distance d
     time_penalty: float = bounded(0.01, ge=0)
     success_bonus: float = bounded(10.0, ge=0)
     collision_penalty: float = bounded(20.0, ge=0)
     failure_penalty: float = bounded(5.0, ge=0)
+    accuracy_bonus: float = bounded(5.0, ge=0)  # v2: B_a, for a perfect stop
+    smoothness_penalty: float = bounded(0.002, ge=0)  # v2: c_a, per unit of |Delta a|^2
 
     def __post_init__(self) -> None:
         validate(self)
+
+    def check_dock_beats_timeout(self, task: TaskSpec) -> None:
+        """ValueError unless B_s + F > w_p d_tol + 8 c_a N (the v2 guarantee of the docstring)."""
+        d_tol = math.hypot(task.tol_x, task.tol_y) + self.yaw_weight * task.tol_yaw
+        worst = self.progress_weight * d_tol + 8 * self.smoothness_penalty * task.max_steps
+        if self.success_bonus + self.failure_penalty <= worst:
+            raise ValueError(f"RewardSpec.success_bonus + failure_penalty ({self.success_bonus + self.failure_penalty}) "
+                             f"must exceed progress_weight d_tol + 8 smoothness_penalty max_steps ({worst:.4g}) in "
+                             "CartDock-v2, or a hover until the timeout could outscore a dock")
+
+
+def accuracy(x_err, y_err, yaw_err, task: TaskSpec):
+    """q(e) = 1 - |e| / sqrt(3), e = (x / tol_x, y / tol_y, yaw / tol_yaw) (arrays broadcast)."""
+    e = np.stack(np.broadcast_arrays(np.asarray(x_err, float) / task.tol_x, np.asarray(y_err, float) / task.tol_y,
+                                     np.asarray(yaw_err, float) / task.tol_yaw))
+    return 1.0 - np.sqrt(np.sum(e * e, axis=0)) / math.sqrt(3.0)
 
 
 def goal_distance(achieved: np.ndarray, desired: np.ndarray, yaw_weight: float):
@@ -157,6 +224,31 @@ def goal_reward(achieved_goal, desired_goal, info, task: TaskSpec, spec: RewardS
     return -distance * dt + spec.success_bonus * within - spec.collision_penalty * collided
 
 
+REWARD_CONTEXT = ("collision", "stopped", "left_area", "timeout", "action_change")
+
+
+def goal_reward_v2(achieved_goal, desired_goal, info, task: TaskSpec, spec: RewardSpec, dt: float) -> np.ndarray:
+    """The v2 goal-mode reward of `RewardSpec`, vectorised: the goal-dependent terms (-d dt, whether
+    the stop is within tolerance, its accuracy) from the goals, the rest from each info's
+    ``reward_context`` (``REWARD_CONTEXT``: collision, stopped, left_area, timeout as 0/1 and
+    action_change = |a_t - a_{t-1}|^2). ``info``: a dict, a sequence of dicts, or None (all zero)."""
+    achieved = np.asarray(achieved_goal, dtype=np.float64)
+    desired = np.asarray(desired_goal, dtype=np.float64)
+    distance, delta, dyaw = goal_distance(achieved, desired, spec.yaw_weight)
+    infos = [info] if isinstance(info, dict) else [] if info is None else list(info)
+    if len(infos) not in (0, 1, distance.size):
+        raise ValueError(f"goal_reward_v2: {len(infos)} infos for {distance.size} goals")
+    table = np.array([[float(i["reward_context"][k]) for k in REWARD_CONTEXT] for i in infos] or [[0.0] * 5])
+    shape = distance.shape if len(infos) > 1 else ()
+    collision, stopped, left_area, timeout, change = (column.reshape(shape) for column in table.T)
+    within = task.within_tolerance(delta[..., 0], delta[..., 1], dyaw)
+    success = stopped * within * (1 - collision)
+    failure = np.maximum(np.maximum(stopped * (1 - within), left_area), timeout)
+    bonus = spec.success_bonus + spec.accuracy_bonus * accuracy(delta[..., 0], delta[..., 1], dyaw, task)
+    return (-distance * dt - spec.time_penalty - spec.smoothness_penalty * change + success * bonus
+            - spec.collision_penalty * collision - spec.failure_penalty * failure)
+
+
 def pose_goal(pose: Pose2D) -> np.ndarray:
     return np.array([pose.x, pose.y, math.cos(pose.yaw), math.sin(pose.yaw)], dtype=np.float32)
 
@@ -177,7 +269,7 @@ class CartDockEnv(gym.Env):
                  render_mode: str | None = None, cart: CartSpec | None = None,
                  robot: RobotSpec | None = None, lidar: LidarSpec | None = None,
                  task: TaskSpec | None = None, reward: RewardSpec | None = None,
-                 scenario_params: dict | None = None, estimate_age: bool = False):
+                 scenario_params: dict | None = None, estimate_age: bool = False, reward_v2: bool = False):
         if observation not in self._modes:
             raise ValueError(f"unknown observation {observation!r} for {type(self).__name__}; valid: "
                              f"{', '.join(self._modes)} (gym.make picks the class for every mode)")
@@ -190,6 +282,11 @@ class CartDockEnv(gym.Env):
         if not isinstance(estimate_age, bool):
             raise ValueError(f"estimate_age must be a bool, got {estimate_age!r}")
         self.estimate_age = estimate_age  # CartDock-v1: the estimate vector carries est_age
+        if not isinstance(reward_v2, bool):
+            raise ValueError(f"reward_v2 must be a bool, got {reward_v2!r}")
+        self.reward_v2 = reward_v2  # CartDock-v2: the reward of RewardSpec's v2 formula
+        if reward_v2:
+            self.reward_spec.check_dock_beats_timeout(self.task)
         build_scene(scenario, self.cart, np.random.default_rng(0), self.task.start_distance,
                     **self.scenario_params)  # validate the scenario name and parameters now
         self.lidar = LidarArray(self.lidar_spec, self.robot)
@@ -229,16 +326,17 @@ class CartDockEnv(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; valid: {list(RESET_OPTIONS)}")
         self.episode_task = self._episode_task(options)
+        self.episode_robot, lidar = self._episode_specs(options)
         self.scene = build_scene(self.scenario, self.cart, self.np_random, self.episode_task.start_distance,
                                  start_offset=options.get("start_offset"), **self.scenario_params)
-        self.world = DockWorld(self.scene, self.robot, self.dt / self.task.physics_substeps,
-                               history=self.lidar.scan_span)
+        self.world = DockWorld(self.scene, self.episode_robot, self.dt / self.task.physics_substeps,
+                               history=lidar.scan_span)
         self._starts, self._ends = outline_segments(self.scene.solids)
-        self._odometry = Odometry(self.robot, self.np_random)
+        self._odometry = Odometry(self.episode_robot, self.np_random)
         self._lidar_bits = np.random.PCG64(int(self.np_random.integers(2**63)))
         self._lidar_rng = np.random.Generator(self._lidar_bits)
         self._lidar_start = self._lidar_bits.state
-        self._episode_lidar = self.lidar.for_episode(np.random.Generator(self._lidar_bits.jumped()))
+        self._episode_lidar = lidar.for_episode(np.random.Generator(self._lidar_bits.jumped()))
         self.navigation_prior = self._navigation_prior(np.random.Generator(self._lidar_bits.jumped(2)))
         self._steps = 0
         self._target = self.stop_world
@@ -246,6 +344,7 @@ class CartDockEnv(gym.Env):
         self._travelled = 0.0
         self._odom = (0.0, 0.0)
         self._command = (0.0, 0.0)
+        self._action = np.zeros(2)  # the last clipped action in [-1, 1]^2 (v2's smoothness term)
         self._trail = [self.world.pose]
         self._distance = self._distance_to_target(relative(self._target, self.world.pose))
         self._scan: LidarScan | None = None
@@ -258,6 +357,8 @@ class CartDockEnv(gym.Env):
     # ------------------------------------------------------------------- step
     def step(self, action):
         command = self._command_from(action)
+        action_now = np.array([command[0] / self.robot.v_max, command[1] / self.robot.omega_max])
+        action_change, self._action = float(np.sum((action_now - self._action) ** 2)), action_now
         before = self.world.pose
         self.world.step(command, self.task.physics_substeps)
         pose = self.world.pose
@@ -280,13 +381,16 @@ class CartDockEnv(gym.Env):
         success = stopped and within and not collision
         terminated = collision or stopped or left_area
         truncated = not terminated and self._steps >= self.task.max_steps
-        terms = self._reward_terms(in_target, success, collision, (stopped and not within) or left_area)
+        context = {"collision": collision, "stopped": stopped, "left_area": left_area, "timeout": truncated,
+                   "action_change": action_change}
+        terms = self._reward_terms(in_target, success, collision, (stopped and not within) or left_area, context)
         reward = sum(terms.values())
         if go_on_to_pin:
             self._target, self._travelled = IDENTITY, 0.0
             self._distance = self._distance_to_target(relative(self._target, pose))
         phase = "docked" if success else "failed" if terminated else self._phase(pose)
         info = self._info(pose, in_stop, terms, success, phase)
+        info["reward_context"] = context
         if self.render_mode == "human" and self.render_in_step:
             self.render()
         return self._observation(), float(reward), terminated, truncated, info
@@ -314,6 +418,25 @@ class CartDockEnv(gym.Env):
             return task
         return replace(task, start_distance=distance, tol_x=task.tol_x * scale, tol_y=task.tol_y * scale,
                        tol_yaw=task.tol_yaw * scale)
+
+    def _episode_specs(self, options: dict) -> tuple[RobotSpec, LidarArray]:
+        """This episode's RobotSpec and lidar array: the ``robot`` / ``lidar`` reset options (e.g. for
+        domain randomisation) or the env's own. They must keep the fields the spaces and the mounts
+        depend on (``_FIXED_ROBOT_FIELDS``, ``_FIXED_LIDAR_FIELDS``; in scan mode also n_beams)."""
+        robot, spec = options.get("robot", self.robot), options.get("lidar", self.lidar_spec)
+        fixed_lidar = _FIXED_LIDAR_FIELDS + (("n_beams",) if self.observation_mode == "scan" else ())
+        for name, value, kind, keep in (("robot", robot, RobotSpec, _FIXED_ROBOT_FIELDS),
+                                        ("lidar", spec, LidarSpec, fixed_lidar)):
+            if not isinstance(value, kind):
+                raise ValueError(f"reset option {name} must be a {kind.__name__}, got {value!r}")
+            own = self.robot if name == "robot" else self.lidar_spec
+            changed = [f for f in keep if getattr(value, f) != getattr(own, f)]
+            if changed:
+                raise ValueError(f"reset option {name} must keep the env's {', '.join(changed)} "
+                                 f"({kind.__name__}: the spaces depend on them)")
+        if spec == self.lidar_spec:  # the array depends on the robot's outline only, which is fixed
+            return robot, self.lidar
+        return robot, LidarArray(spec, robot)
 
     def _command_from(self, action) -> tuple[float, float]:
         try:
@@ -375,17 +498,26 @@ class CartDockEnv(gym.Env):
         """d of the robot pose ``in_target`` (R in the current target frame, S or C)."""
         return math.hypot(in_target.x, in_target.y) + self.reward_spec.yaw_weight * abs(in_target.yaw)
 
-    def _reward_terms(self, in_target: Pose2D, success: bool, collision: bool, failure: bool) -> dict:
+    def _reward_terms(self, in_target: Pose2D, success: bool, collision: bool, failure: bool,
+                      context: dict) -> dict:
+        """This step's reward by term (RewardSpec: v0/v1, or v2 with ``reward_v2``)."""
         spec = self.reward_spec
         if self.observation_mode == "goal":  # goal mode always targets S, so in_target is R in S
-            reward = goal_reward(_achieved_goal(in_target), DESIRED_GOAL, {"collision": collision},
-                                 self.episode_task, spec, self.dt)
+            rule = goal_reward_v2 if self.reward_v2 else goal_reward
+            reward = rule(_achieved_goal(in_target), DESIRED_GOAL, {"collision": collision, "reward_context": context},
+                          self.episode_task, spec, self.dt)
             return {"goal": float(reward)}
         distance = self._distance_to_target(in_target)
         progress, self._distance = self._distance - distance, distance
-        return {"progress": spec.progress_weight * progress, "time": -spec.time_penalty,
-                "success": spec.success_bonus * success, "collision": -spec.collision_penalty * collision,
-                "failure": -spec.failure_penalty * failure}
+        terms = {"progress": spec.progress_weight * progress, "time": -spec.time_penalty,
+                 "success": spec.success_bonus * success, "collision": -spec.collision_penalty * collision,
+                 "failure": -spec.failure_penalty * failure}
+        if self.reward_v2:
+            terms["failure"] = -spec.failure_penalty * (failure or context["timeout"])
+            terms["smoothness"] = -spec.smoothness_penalty * context["action_change"]
+            quality = float(accuracy(in_target.x, in_target.y, in_target.yaw, self.episode_task))
+            terms["accuracy"] = spec.accuracy_bonus * quality * success
+        return terms
 
     # ------------------------------------------------------------------- info
     def _info(self, pose: Pose2D, in_stop: Pose2D, terms: dict, success: bool, phase: str) -> dict:
@@ -457,7 +589,8 @@ class CartDockGoalEnv(CartDockEnv):
         super().__init__(observation=observation, **kwargs)
 
     def compute_reward(self, achieved_goal, desired_goal, info):
-        return goal_reward(achieved_goal, desired_goal, info, self.episode_task, self.reward_spec, self.dt)
+        rule = goal_reward_v2 if self.reward_v2 else goal_reward
+        return rule(achieved_goal, desired_goal, info, self.episode_task, self.reward_spec, self.dt)
 
 
 def make_env(observation: str = "estimate", localizer="oracle", latency: float = 0.0, deskew: bool = False,
@@ -477,6 +610,15 @@ def make_env(observation: str = "estimate", localizer="oracle", latency: float =
 
 def make_env_v1(**kwargs) -> LocalizationStage:
     """The entry point of CartDock-v1: CartDock-v0 whose estimate vector carries ``est_age``."""
-    if "estimate_age" in kwargs:
-        raise ValueError("CartDock-v1 always observes est_age; estimate_age is not an argument of it")
+    for name in ("estimate_age", "reward_v2"):
+        if name in kwargs:
+            raise ValueError(f"{name} is fixed by the env version (CartDock-v1), not an argument of it")
     return make_env(estimate_age=True, **kwargs)
+
+
+def make_env_v2(**kwargs) -> LocalizationStage:
+    """The entry point of CartDock-v2: CartDock-v1 with the v2 reward (`RewardSpec`)."""
+    for name in ("estimate_age", "reward_v2"):
+        if name in kwargs:
+            raise ValueError(f"{name} is fixed by the env version (CartDock-v2), not an argument of it")
+    return make_env(estimate_age=True, reward_v2=True, **kwargs)

@@ -179,11 +179,12 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _learned(args: argparse.Namespace) -> int:
-    from experiments.learned import run_learned
+    from experiments.learned import TRIAL_SETS, run_learned
 
     _start_study(args)
     run_learned(args.out, algo=args.algo, path=args.policy, localizers=args.localizer or ["oracle", "gr"],
-                reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick, progress=not args.no_progress)
+                reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick, progress=not args.no_progress,
+                sets=args.set or list(TRIAL_SETS))
     print((Path(args.out) / "learned.md").read_text())
     print(_study_closing(args))
     return 0
@@ -385,6 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
     learned.add_argument("--policy", default=None, help="a saved model zip (default: the shipped policy)")
     learned.add_argument("--localizer", action="append", default=[], type=_localizer_name, metavar="NAME",
                          help="localizers to run (repeatable; default: oracle and gr)")
+    learned.add_argument("--set", action="append", default=[], choices=("paper", "hard", "worn"), metavar="NAME",
+                         help="a trial set: paper, hard, worn (repeatable; default: all)")
     learned.set_defaults(func=_learned)
 
     rep = sub.add_parser("report", help="one self-contained HTML report of a results folder")

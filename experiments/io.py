@@ -65,6 +65,7 @@ OUTPUTS = (
     ("filters.csv", "cartdock filters: raw vs EKF vs UKF per localizer"),
     ("learned.json", "cartdock learned: the learned policy against PID"),
     ("learned.md", "cartdock learned: the same table in Markdown"),
+    ("learned.csv", "cartdock learned: the same table, one row per set, localizer and controller"),
     (REALISM_CSV, "cartdock realism: success and stop errors per profile, localizer, controller, de-skew"),
     ("envelope.json", "cartdock sweep: the docking envelope per method (rates, Wilson intervals, region)"),
     ("envelope.md", "cartdock sweep: the same table in Markdown"),

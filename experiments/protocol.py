@@ -38,14 +38,17 @@ import pandas as pd
 import controllers
 import dock_env
 from controllers import belief
-from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS, LidarSpec, TaskSpec
+from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS, LidarSpec, RobotSpec, TaskSpec
 from dock_env.realism import PROFILES, realism_kwargs
 from experiments.backends import check_backend
 from experiments.io import TRAJECTORIES_CSV, TRIALS_CSV, TRIALS_DIR, write_atomic
 
-CONDITIONS = ("paper", "hard")
+CONDITIONS = ("paper", "hard", "worn")
 # The harder set: noisier, lossier lidars and starts up to +-100 mm / +-20 deg.
 HARD_LIDAR: dict = {"range_sigma": 0.005, "range_sigma_per_m": 0.005, "dropout": 0.10}
+# The worn-drive set: the harder set with a worn drive, an odometry scale error of sd 3 % (per episode,
+# RobotSpec.odom_scale_sigma) and a motor lag of 0.15 s (assumed figures for a worn, loaded drive)
+WORN_ROBOT: dict = {"odom_scale_sigma": 0.03, "motor_lag": 0.15}
 HARD_OFFSET_LIMITS = (0.10, math.radians(20.0))
 TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller", "start_y_mm", "start_yaw_deg",
                  "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",
@@ -115,7 +118,8 @@ def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequenc
 
     condition "paper": the paper's three start offsets (``starts`` limits them to the first n).
     condition "hard": ``starts`` (default 3) offsets drawn uniformly within HARD_OFFSET_LIMITS,
-    the same for every scenario, with noisier lidars (HARD_LIDAR). ``controller_paths`` maps a
+    the same for every scenario, with noisier lidars (HARD_LIDAR); condition "worn": the same
+    offsets and lidars with a worn drive (WORN_ROBOT). ``controller_paths`` maps a
     learned controller's name ("ppo", "sac") to the saved policy its trials load. ``profile`` (a
     `dock_env.realism` profile) and ``deskew`` apply to every trial and leave the seeds as they are:
     the same trial under another profile faces the same scene, start and noise draws.
@@ -140,17 +144,20 @@ def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequenc
         offsets = [(float(rng.uniform(-y_max, y_max)), float(rng.uniform(-yaw_max, yaw_max)))
                    for _ in range(starts or 3)]
     paths = dict(controller_paths or {})
+    seeded = "hard" if condition == "worn" else condition  # worn trials face the hard trials' scenes and noise
     return [TrialSpec(condition, scenario, loc, ctrl, k, y, yaw, rep,
-                      trial_seed(base_seed, condition, scenario, k, rep), str(paths.get(ctrl, "")), profile, deskew)
+                      trial_seed(base_seed, seeded, scenario, k, rep), str(paths.get(ctrl, "")), profile, deskew)
             for scenario in scenarios for k, (y, yaw) in enumerate(offsets) for rep in range(reps)
             for loc in localizers for ctrl in controllers_]
 
 
 def make_env(spec: TrialSpec):
-    """The env of a trial: its scenario and localizer, the condition's lidar, the realism profile on top."""
-    lidar = LidarSpec(**HARD_LIDAR) if spec.condition == "hard" else LidarSpec()
+    """The env of a trial: its scenario and localizer, the condition's lidar and drive, the realism
+    profile on top."""
+    lidar = LidarSpec(**HARD_LIDAR) if spec.condition in ("hard", "worn") else LidarSpec()
+    robot = {"robot": RobotSpec(**WORN_ROBOT)} if spec.condition == "worn" else {}
     return gym.make(dock_env.ENV_ID, scenario=spec.scenario, localizer=spec.localizer, deskew=spec.deskew,
-                    **realism_kwargs(spec.profile, lidar=lidar))
+                    **robot, **realism_kwargs(spec.profile, lidar=lidar))
 
 
 def _jitter(errors: np.ndarray) -> float:

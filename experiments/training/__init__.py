@@ -6,7 +6,7 @@
 
 What a run does:
 
-- builds ``n_envs`` copies of `CurriculumEnv` (one CartDock-v0 per training scenario; each reset
+- builds ``n_envs`` copies of `CurriculumEnv` (one CartDock env (``env_id``, default v2) per training scenario; each reset
   picks a scenario and draws a start offset) wrapped in the policy adapters of
   `controllers.learned.PolicyAdapterWrapper` and a Monitor, in a DummyVecEnv (or SubprocVecEnv),
   optionally under VecNormalize;

@@ -7,7 +7,8 @@ from typing import Any
 
 from controllers.learned import PolicyAdapterWrapper
 from dock_env import LidarSpec, OracleLocalizer
-from experiments.training.config import TrainConfig
+from experiments.training.config import TrainConfig, reward_spec
+from experiments.training.randomization import parse_ranges
 from experiments.training.curriculum import CurriculumEnv
 
 
@@ -19,9 +20,11 @@ def _localizer(config: TrainConfig):
 
 
 def env_kwargs(config: TrainConfig) -> dict:
-    kwargs = {}
+    kwargs: dict = {}
     if (config.lidar_range_sigma, config.lidar_dropout) != (LidarSpec().range_sigma, LidarSpec().dropout):
         kwargs["lidar"] = LidarSpec(range_sigma=config.lidar_range_sigma, dropout=config.lidar_dropout)
+    if config.reward:
+        kwargs["reward"] = reward_spec(config)
     return kwargs
 
 
@@ -37,9 +40,12 @@ def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
                             curriculum_start=config.curriculum_start, distance_start=config.distance_start,
                             tolerance_start=config.tolerance_start if training else 1.0,
                             tolerance_end=config.tolerance_end if training else 1.0,
-                            progress=0.0 if training else 1.0,
+                            progress=0.0 if training else 1.0, env_id=config.env_id,
+                            randomize=parse_ranges(config.randomize) if training else (),
                             **env_kwargs(config))
-        return Monitor(PolicyAdapterWrapper(env, config.deadzone), info_keywords=("is_success",))
+        adapted = PolicyAdapterWrapper(env, config.deadzone, None if config.belief == "raw" else config.belief,
+                                       residual=config.residual or None)
+        return Monitor(adapted, info_keywords=("is_success",))
 
     return build
 

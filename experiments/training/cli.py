@@ -16,6 +16,12 @@ from experiments.training.throughput import measure_throughput
 _HELP = {
     "algo": "stable-baselines3 algorithm",
     "observation": "env observation mode: estimate (7 floats), scan (lidar ranges) or goal (Dict, for HER)",
+    "env_id": "the CartDock version trained on (its reward; CartDock-v2: accuracy, smoothness, timeout)",
+    "reward": "comma-separated RewardSpec overrides FIELD=VALUE, e.g. time_penalty=0.03,accuracy_bonus=5",
+    "randomize": "comma-separated per-episode ranges TARGET.FIELD=LOW:HIGH (targets robot, lidar, episode), e.g. "
+                 "robot.motor_lag=0.02:0.2,robot.odom_scale_sigma=0:0.04 (experiments/training/randomization.py)",
+    "belief": "the belief stage the policy's features come from: raw, or a filter (ekf, ukf, ekf_scale, ukf_scale)",
+    "residual": "b_v,b_omega: a residual policy, PID's command plus a correction bounded by these (action units)",
     "timesteps": "total training env steps (with --throughput: steps per timed run)",
     "seed": "seed of the model, the training envs and (+10000) the evaluation env",
     "n_envs": "training envs stepped together",
@@ -97,7 +103,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
         if isinstance(default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
         elif isinstance(default, tuple):
-            kind = int if f.name == "net_arch" else str
+            kind = {"net_arch": int, "residual": float}.get(f.name, str)
             parser.add_argument(flag, type=_tuple_parser(kind), **kwargs)
         else:
             parser.add_argument(flag, type=type(default), **kwargs)

@@ -7,17 +7,26 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import dock_env
-from controllers.learned import DEFAULT_DEADZONE
+from controllers.filters import FILTERS
+from controllers.learned import DEFAULT_DEADZONE, ResidualAction
 from controllers.policy_io import ALGOS
 from dock_env import LidarSpec
-from dock_env.env import OBSERVATION_MODES
-from dock_env.validation import bounded, validate
+from dock_env.env import OBSERVATION_MODES, RewardSpec
+from dock_env.validation import bounded, build, validate
+from experiments.training.randomization import parse_ranges
+
+ENV_IDS = (dock_env.ENV_ID_V0, dock_env.ENV_ID_V1, dock_env.ENV_ID)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     algo: str = "ppo"
     observation: str = "estimate"
+    env_id: str = dock_env.ENV_ID  # the CartDock version trained on (its reward)
+    reward: tuple[str, ...] = ()  # RewardSpec overrides, "FIELD=VALUE" each
+    randomize: tuple[str, ...] = ()  # per-episode ranges, "TARGET.FIELD=LOW:HIGH" each (training.randomization)
+    belief: str = "raw"  # the belief stage the features come from: raw or a controllers.filters name
+    residual: tuple[float, ...] = ()  # (b_v, b_omega): a residual policy on PID (controllers.learned); (): plain
     timesteps: int = bounded(1_000_000, ge=1)
     seed: int = bounded(0)
     n_envs: int = bounded(8, ge=1)
@@ -89,6 +98,16 @@ class TrainConfig:
             bad = sorted(set(names) - set(dock_env.SCENARIOS))
             if bad:
                 raise ValueError(f"unknown scenario(s) {bad}; valid: {', '.join(dock_env.SCENARIOS)}")
+        if self.env_id not in ENV_IDS:
+            raise ValueError(f"unknown TrainConfig.env_id {self.env_id!r}; valid: {', '.join(ENV_IDS)}")
+        if self.belief not in ("raw", *FILTERS):
+            raise ValueError(f"unknown TrainConfig.belief {self.belief!r}; valid: raw, {', '.join(FILTERS)}")
+        if self.residual:
+            ResidualAction(self.residual)  # validates the bound
+            if self.observation != "estimate":
+                raise ValueError("TrainConfig.residual needs observation='estimate'")
+        parse_ranges(self.randomize)
+        reward_spec(self)
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
             raise ValueError(f"TrainConfig.net_arch must be positive ints, got {self.net_arch!r}")
 
@@ -113,6 +132,20 @@ class TrainConfig:
         if export is not None:
             parts += ["--export", str(export)]
         return shlex.join(parts)
+
+
+def reward_spec(config: TrainConfig) -> RewardSpec:
+    """The RewardSpec of ``config.reward`` ("FIELD=VALUE" overrides of the defaults)."""
+    overrides = {}
+    for item in config.reward:
+        name, eq, value = str(item).partition("=")
+        try:
+            overrides[name.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"TrainConfig.reward entry {item!r} must read FIELD=NUMBER") from None
+        if not eq:
+            raise ValueError(f"TrainConfig.reward entry {item!r} must read FIELD=NUMBER")
+    return build(RewardSpec, overrides, owner="RewardSpec (TrainConfig.reward)")
 
 
 def train_config_record(config: TrainConfig) -> dict:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import cast
 
 import gymnasium as gym
@@ -10,10 +11,13 @@ import numpy as np
 
 import dock_env
 from dock_env.env import CartDockEnv
+from experiments.training.randomization import Range, draw_options
 
 
 class CurriculumEnv(gym.Env):
-    """CartDock-v0 over several scenarios: each reset picks a scenario, a start distance and offset.
+    """CartDock (``env_id``) over several scenarios: each reset picks a scenario, a start distance and
+    offset, and draws the ``randomize`` ranges (`experiments.training.randomization`: drive, lidar,
+    start distance, the last only once the curriculum is done).
 
     With ``curriculum`` on, ``set_progress(p)`` (p in [0, 1], the share of training done) moves a
     ramp r = min(1, p / curriculum_fraction) from 0 to 1, and each episode draws:
@@ -37,13 +41,16 @@ class CurriculumEnv(gym.Env):
     def __init__(self, scenarios=("SC",), observation: str = "estimate", localizer="oracle",
                  start_y_max: float = 0.10, start_yaw_max: float = math.radians(20.0), curriculum: bool = False,
                  curriculum_fraction: float = 0.3, curriculum_start: float = 0.25, distance_start: float = 0.5,
-                 tolerance_start: float = 1.0, tolerance_end: float = 1.0, progress: float = 1.0, **env_kwargs):
+                 tolerance_start: float = 1.0, tolerance_end: float = 1.0, progress: float = 1.0,
+                 env_id: str = dock_env.ENV_ID, randomize: Sequence[Range] = (), **env_kwargs):
         self.scenarios = tuple(scenarios)
-        self.envs = [gym.make(dock_env.ENV_ID, scenario=s, observation=observation, localizer=localizer,
+        self.randomize = tuple(randomize)
+        self.envs = [gym.make(env_id, scenario=s, observation=observation, localizer=localizer,
                               **env_kwargs) for s in self.scenarios]
         first = cast(CartDockEnv, self.envs[0].unwrapped)
         self.observation_space, self.action_space = self.envs[0].observation_space, self.envs[0].action_space
         self.observation_mode, self.task, self.robot = first.observation_mode, first.task, first.robot
+        self.lidar = first.lidar_spec
         self.dt = first.dt
         self.start_y_max, self.start_yaw_max = start_y_max, start_yaw_max
         self.curriculum, self.curriculum_fraction = curriculum, curriculum_fraction
@@ -51,6 +58,7 @@ class CurriculumEnv(gym.Env):
         self.tolerance_start, self.tolerance_end = float(tolerance_start), float(tolerance_end)
         self.progress = float(progress)
         self._rng = np.random.default_rng()
+        self._randomize_rng = np.random.default_rng()
         self._seeded: set[int] = set()
         self._sub_seeds: list[int | None] = [None] * len(self.envs)
         self._active = 0
@@ -102,11 +110,16 @@ class CurriculumEnv(gym.Env):
             sequence = np.random.SeedSequence(seed)
             self._rng = np.random.default_rng(sequence.spawn(1)[0])
             self._sub_seeds = [int(s.generate_state(1)[0]) for s in sequence.spawn(len(self.envs))]
+            self._randomize_rng = np.random.default_rng(sequence.spawn(1)[0])  # after the others: shifts none
             self._seeded = set()
         self._active = int(self._rng.choice(self.scenario_choices()))
         distance, tol = self._draw_distance(), self.tolerance_scale()
         task = self.task
-        options = {"start_distance": distance, "tolerance_scale": tol, **(options or {})}
+        drawn = draw_options(self.randomize, self._randomize_rng, self.robot, self.lidar)
+        if self.ramp() < 1.0:  # the curriculum's near starts first; randomised distances once it is done
+            drawn.pop("start_distance", None)
+        distance = drawn.pop("start_distance", distance)
+        options = {"start_distance": distance, "tolerance_scale": tol, **drawn, **(options or {})}
         if "start_offset" not in options:
             scale = self.offset_scale() * (distance / task.start_distance) ** 2
             options["start_offset"] = (float(self._rng.uniform(-1, 1) * self.start_y_max * scale),
@@ -126,8 +139,11 @@ class CurriculumEnv(gym.Env):
 
     def _slim(self, info: dict) -> dict:
         """Only what training reads (VecEnvs deep-copy every info dict, every step)."""
-        return {"is_success": info["is_success"], "collision": info["collision"], "phase": info["phase"],
+        slim = {"is_success": info["is_success"], "collision": info["collision"], "phase": info["phase"],
                 "scenario": self.scenarios[self._active]}
+        if "reward_context" in info and self.observation_mode == "goal":  # HER's compute_reward reads it (v2)
+            slim["reward_context"] = info["reward_context"]
+        return slim
 
     def compute_reward(self, achieved_goal, desired_goal, info):
         """The goal-conditioned reward (goal mode only; every scenario shares it)."""

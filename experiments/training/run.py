@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-import dock_env
 from controllers.base import EnvBinding
 from controllers.learned import FEATURE_NAMES
+from controllers.pid import PIDParams
 from controllers.policy_io import FEATURES_VERSION, write_policy
 from experiments.io import git_commit, manifest, write_json
 from experiments.training.build import build_model, build_vec_env, curriculum_callback, normalize
-from experiments.training.config import TrainConfig, train_config_record
+from experiments.training.config import TrainConfig, reward_spec, train_config_record
+from experiments.training.randomization import parse_ranges
 
 
 def tensorboard_available() -> bool:
@@ -33,7 +35,11 @@ def policy_config(config: TrainConfig, binding: EnvBinding) -> dict:
             "net_arch": list(config.net_arch),
             "task": {"stop_distance": binding.stop_distance, "control_dt": binding.dt},
             "robot": {"v_max": binding.v_max, "omega_max": binding.omega_max},
-            "env": {"id": dock_env.ENV_ID, "scenarios": list(config.scenarios), "localizer": config.localizer,
+            "belief": None if config.belief == "raw" else config.belief,
+            "residual": list(config.residual) or None,
+            "residual_base": asdict(PIDParams()) if config.residual else None,
+            "env": {"id": config.env_id, "reward": asdict(reward_spec(config)),
+                    "randomize": [r.text for r in parse_ranges(config.randomize)], "scenarios": list(config.scenarios), "localizer": config.localizer,
                     "oracle": {"sigma_xy": config.oracle_sigma_xy, "sigma_yaw_deg": config.oracle_sigma_yaw_deg,
                                "dropout": config.oracle_dropout},
                     "lidar": {"range_sigma": config.lidar_range_sigma, "dropout": config.lidar_dropout},
