@@ -238,6 +238,9 @@ def goal_reward_v2(achieved_goal, desired_goal, info, task: TaskSpec, spec: Rewa
     infos = [info] if isinstance(info, dict) else [] if info is None else list(info)
     if len(infos) not in (0, 1, distance.size):
         raise ValueError(f"goal_reward_v2: {len(infos)} infos for {distance.size} goals")
+    if any("reward_context" not in i for i in infos):
+        raise ValueError("goal_reward_v2 needs each info's reward_context (CartDock-v2 puts it in every step's "
+                         "info; with SB3's HER pass replay_buffer_kwargs copy_info_dict=True)")
     table = np.array([[float(i["reward_context"][k]) for k in REWARD_CONTEXT] for i in infos] or [[0.0] * 5])
     shape = distance.shape if len(infos) > 1 else ()
     collision, stopped, left_area, timeout, change = (column.reshape(shape) for column in table.T)

@@ -236,22 +236,37 @@ def test_curriculum_env_moves_starts_out_widens_offsets_and_unlocks_scenarios():
     assert flat.active.unwrapped.episode_task.tol_x == pytest.approx(0.7 * paper.tol_x)
 
 
-def test_learned_table_success_errors_and_time_to_dock():
+def test_learned_table_wilson_interval_spread_time_and_path_length():
     import pandas as pd
 
-    from experiments.learned import learned_markdown, learned_table
+    from experiments.learned import learned_markdown, learned_table, path_lengths
 
-    rows = [{"condition": "paper", "scenario": s, "localizer": "gr", "controller": c, "success": ok,
-             "collided": False, "x_err_mm": x, "y_err_mm": 1.0, "yaw_err_deg": 0.1, "time_to_stop_s": t}
-            for s, c, ok, x, t in [("SC", "ppo", True, 2.0, 4.0), ("SC", "ppo", False, -50.0, 3.0),
-                                   ("SW", "ppo", True, 4.0, 5.0), ("SC", "pid", True, 0.0, 8.0)]]
-    table = learned_table(pd.DataFrame(rows))
+    rows = [{"trial_id": f"t{k}", "condition": "paper", "scenario": s, "localizer": "gr", "controller": c,
+             "success": ok, "collided": False, "x_err_mm": x, "y_err_mm": 1.0, "yaw_err_deg": 0.1,
+             "time_to_stop_s": t, "path_length_m": 1.0 + k}
+            for k, (s, c, ok, x, t) in enumerate([("SC", "ppo", True, 2.0, 4.0), ("SC", "ppo", False, -50.0, 3.0),
+                                                  ("SW", "ppo", True, 4.0, 5.0), ("SC", "pid", True, 0.0, 8.0)])]
+    table = learned_table(pd.DataFrame(rows), {f"t{k}": "paper" for k in range(4)})
     ppo = table["paper"]["gr"]["ppo"]
-    assert ppo["SC"]["success_rate"] == 0.5 and ppo["all"]["n"] == 3
-    assert ppo["all"]["x_err_mm"]["mean"] == 3.0  # successful trials only
-    assert ppo["all"]["time_to_dock_s"]["median"] == 4.5
+    assert ppo["successes"] == 2 and ppo["n"] == 3 and ppo["by_scenario"] == {"SC": 0.5, "SW": 1.0}
+    z, n, p = 1.959963984540054, 3, 2 / 3  # Wilson score interval by its closed form
+    centre, half = (p + z * z / (2 * n)) / (1 + z * z / n), z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n
+                                                                                           + z * z / (4 * n * n))
+    assert ppo["ci_low"] == pytest.approx(centre - half) and ppo["ci_high"] == pytest.approx(centre + half)
+    assert ppo["sd_x_err_mm"] == pytest.approx(math.sqrt(2.0))  # successful trials only: 2 and 4 mm
+    assert ppo["median_time_to_stop_s"] == 4.5 and ppo["median_path_length_m"] == 2.0  # (1 + 3) / 2
     text = learned_markdown(table)
-    assert "| gr | ppo | 50 % | 100 % |" in text and "| gr | pid | 100 % | - |" in text
+    assert "| gr | ppo | 66.7 % (2/3) |" in text and "| gr | pid | 100.0 % (1/1) |" in text
+    trajectory = pd.DataFrame({"trial_id": ["a"] * 3, "t_s": [0.0, 0.1, 0.2], "x_mm": [0.0, 3.0, 3.0],
+                               "y_mm": [0.0, 4.0, 10.0]})
+    assert path_lengths(trajectory)["a"] == pytest.approx(0.011)  # 5 mm + 6 mm
+
+
+def test_a_trial_set_outside_the_table_is_refused():
+    from experiments.learned import learned_trials
+
+    with pytest.raises(ValueError, match="paper, hard, worn"):
+        learned_trials(sets=["robustness"])
 
 
 @pytest.mark.slow
@@ -260,5 +275,6 @@ def test_cartdock_learned_quick_writes_the_comparison(tmp_path):
 
     assert main(["learned", "--quick", "--out", str(tmp_path), "--jobs", "2", "--no-progress",
                  "--localizer", "oracle"]) == 0
-    for name in ("trials.csv", "learned.json", "learned.md", "summary.json", "summary_hard.json", "report.html"):
+    for name in ("trials.csv", "learned.json", "learned.md", "learned.csv", "summary.json", "summary_hard.json",
+                 "summary_worn.json", "report.html", "figures_learned/learned.png"):
         assert (tmp_path / name).is_file(), name

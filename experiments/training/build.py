@@ -95,7 +95,8 @@ def build_model(config: TrainConfig, venv):
                                   "log_std_init": config.log_std_init},
                    seed=config.seed, device="cpu", verbose=0)
     her: dict[str, Any] = {"replay_buffer_class": HerReplayBuffer,
-           "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"}} if config.her else {}
+           "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",
+                                    "copy_info_dict": True}} if config.her else {}  # v2's reward reads the infos
     return SAC(policy, venv, learning_rate=lr, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.sac_batch_size, gamma=config.gamma,
                train_freq=config.train_freq, gradient_steps=config.gradient_steps,
