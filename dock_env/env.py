@@ -76,9 +76,9 @@ tolerances; the dense reward then measures d toward C, and success needs both st
 ``stop_errors`` (R in S at the stop point in pin mode, else None), ``phase`` ("approach" until the
 robot's front passes the mouth, then "entering", "to_pin" in pin mode, finally "docked" or
 "failed"), ``is_success``,
-``collision``, ``reward_terms``, ``reward_context`` (after a step); at reset also ``navigation_prior`` (a `PosePrior` of C in R: the
-truth plus the navigation stack's error, `TaskSpec.prior_sigma_xy`/``prior_sigma_yaw``); the
-localization stage adds ``estimate`` (CartEstimate | None)
+``collision``, ``reward_terms``, ``reward_context`` (after a step); at reset also
+``navigation_prior`` (a `PosePrior` of C in R: the truth plus the navigation stack's error,
+`TaskSpec.prior_sigma_xy`/``prior_sigma_yaw``); the localization stage adds ``estimate`` (CartEstimate | None)
 and ``loc_ms`` (localizer wall time, ms).
 
 ## Arguments
@@ -188,8 +188,9 @@ class RewardSpec:
         d_tol = math.hypot(task.tol_x, task.tol_y) + self.yaw_weight * task.tol_yaw
         worst = self.progress_weight * d_tol + 8 * self.smoothness_penalty * task.max_steps
         if self.success_bonus + self.failure_penalty <= worst:
-            raise ValueError(f"RewardSpec.success_bonus + failure_penalty ({self.success_bonus + self.failure_penalty}) "
-                             f"must exceed progress_weight d_tol + 8 smoothness_penalty max_steps ({worst:.4g}) in "
+            total = self.success_bonus + self.failure_penalty
+            raise ValueError(f"RewardSpec.success_bonus + failure_penalty ({total}) must exceed "
+                             f"progress_weight d_tol + 8 smoothness_penalty max_steps ({worst:.4g}) in "
                              "CartDock-v2, or a hover until the timeout could outscore a dock")
 
 

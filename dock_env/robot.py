@@ -16,7 +16,8 @@ theta has the lateral component dx tan(theta / 2), so the reported (v, omega) gi
 
 Odometry: the true displacement over a step, expressed in the robot frame at the step's start,
 (dx, dyaw), gives v = dx / dt and omega = dyaw / dt; the measurement multiplies them by a
-per-episode scale error (1 + s), s ~ N(0, odom_scale_sigma^2), and adds white noise.
+per-episode scale error (1 + b + s), b = odom_scale_bias (fixed, e.g. a worn wheel), s ~ N(0,
+odom_scale_sigma^2), and adds white noise.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ class Odometry:
 
     def __init__(self, robot: RobotSpec, rng: np.random.Generator):
         self.robot = robot
-        self.scale = 1.0 + robot.odom_scale_sigma * float(rng.standard_normal())
+        self.scale = (1.0 + robot.odom_scale_bias) + robot.odom_scale_sigma * float(rng.standard_normal())
 
     def measure(self, before: Pose2D, after: Pose2D, dt: float,
                 rng: np.random.Generator) -> tuple[float, float]:

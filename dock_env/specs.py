@@ -71,6 +71,7 @@ class RobotSpec:
     alpha_max: float = bounded(2.0, gt=0)  # rad/s^2 (assumed)
     motor_lag: float = bounded(0.05, ge=0)  # s, first-order time constant of the drive (assumed)
     odom_scale_sigma: float = bounded(0.005, ge=0)  # per-episode relative scale error of odometry (assumed)
+    odom_scale_bias: float = bounded(0.0, gt=-1)  # a fixed relative scale error on top (a worn drive: e.g. 0.03)
     odom_v_sigma: float = bounded(0.005, ge=0)  # m/s white noise on measured v (assumed)
     odom_omega_sigma: float = bounded(0.005, ge=0)  # rad/s white noise on measured omega (assumed)
 

@@ -46,9 +46,9 @@ from experiments.io import TRAJECTORIES_CSV, TRIALS_CSV, TRIALS_DIR, write_atomi
 CONDITIONS = ("paper", "hard", "worn")
 # The harder set: noisier, lossier lidars and starts up to +-100 mm / +-20 deg.
 HARD_LIDAR: dict = {"range_sigma": 0.005, "range_sigma_per_m": 0.005, "dropout": 0.10}
-# The worn-drive set: the harder set with a worn drive, an odometry scale error of sd 3 % (per episode,
-# RobotSpec.odom_scale_sigma) and a motor lag of 0.15 s (assumed figures for a worn, loaded drive)
-WORN_ROBOT: dict = {"odom_scale_sigma": 0.03, "motor_lag": 0.15}
+# The worn-drive set: the harder set with a worn drive, odometry reading 3 % long (RobotSpec.odom_scale_bias,
+# on top of the default per-episode error) and a motor lag of 0.15 s (assumed figures for a worn, loaded drive)
+WORN_ROBOT: dict = {"odom_scale_bias": 0.03, "motor_lag": 0.15}
 HARD_OFFSET_LIMITS = (0.10, math.radians(20.0))
 TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller", "start_y_mm", "start_yaw_deg",
                  "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",

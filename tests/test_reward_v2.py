@@ -66,7 +66,8 @@ def test_a_more_accurate_stop_inside_the_tolerance_scores_strictly_more():
         last = infos[-1]
         assert last["is_success"]
         e = last["truth"]
-        q = 1 - math.sqrt((e.x / task.tol_x) ** 2 + (e.y / task.tol_y) ** 2 + (e.yaw / task.tol_yaw) ** 2) / math.sqrt(3)
+        norm = math.sqrt((e.x / task.tol_x) ** 2 + (e.y / task.tol_y) ** 2 + (e.yaw / task.tol_yaw) ** 2)
+        q = 1 - norm / math.sqrt(3)
         assert last["reward_terms"]["accuracy"] == pytest.approx(spec.accuracy_bonus * q, rel=1e-9)
         finals[stop_tolerance] = (abs(e.x), last["reward_terms"]["success"] + last["reward_terms"]["accuracy"])
     assert finals[0.002][0] < finals[0.025][0]

@@ -6,9 +6,9 @@
 
 What a run does:
 
-- builds ``n_envs`` copies of `CurriculumEnv` (one CartDock env (``env_id``, default v2) per training scenario; each reset
-  picks a scenario and draws a start offset) wrapped in the policy adapters of
-  `controllers.learned.PolicyAdapterWrapper` and a Monitor, in a DummyVecEnv (or SubprocVecEnv),
+- builds ``n_envs`` copies of `CurriculumEnv` (one CartDock env, ``env_id``, default v2, per training
+  scenario; each reset picks a scenario, draws a start offset and the domain randomisation) wrapped in
+  the policy adapters of `controllers.learned.PolicyAdapterWrapper` and a Monitor, in a DummyVecEnv (or SubprocVecEnv),
   optionally under VecNormalize;
 - curriculum (optional, `CurriculumEnv`): over the first ``curriculum_fraction`` of the timesteps,
   starts move out from just in front of the cart mouth (``distance_start``) to the paper's 1.36 m,

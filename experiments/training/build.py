@@ -8,8 +8,8 @@ from typing import Any
 from controllers.learned import PolicyAdapterWrapper
 from dock_env import LidarSpec, OracleLocalizer
 from experiments.training.config import TrainConfig, reward_spec
-from experiments.training.randomization import parse_ranges
 from experiments.training.curriculum import CurriculumEnv
+from experiments.training.randomization import parse_ranges
 
 
 def _localizer(config: TrainConfig):
