@@ -38,5 +38,6 @@ for _id, _entry in ((ENV_ID_V0, "dock_env.env:make_env"), (ENV_ID_V1, "dock_env.
 
 __all__ = ["ENV_ID", "ENV_ID_V0", "ENV_ID_V1", "IDENTITY", "PAPER_SCENARIOS", "PAPER_START_OFFSETS", "SCENARIOS",
            "CartEstimate", "CartSpec", "LidarSpec", "LocalizationStage", "Localizer", "OracleLocalizer", "Pose2D",
-           "PosePrior", "RobotSpec", "TaskSpec", "compose", "inverse", "localizer_names", "make_localizer", "register_localizer",
+           "PosePrior", "RobotSpec", "TaskSpec", "compose", "inverse", "localizer_names", "make_localizer",
+           "register_localizer",
            "relative", "wrap_angle"]
