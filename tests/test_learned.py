@@ -278,3 +278,14 @@ def test_cartdock_learned_quick_writes_the_comparison(tmp_path):
     for name in ("trials.csv", "learned.json", "learned.md", "learned.csv", "summary.json", "summary_hard.json",
                  "summary_worn.json", "report.html", "figures_learned/learned.png"):
         assert (tmp_path / name).is_file(), name
+
+
+@pytest.mark.slow
+def test_the_shipped_policy_docks_in_at_least_99_percent_of_the_paper_protocol_with_gr():
+    """Issue target: >= 99 % of the 36 paper-protocol trials with GR (all 36), as `cartdock learned` runs them."""
+    from experiments.protocol import build_trials, run_one
+
+    specs = build_trials(localizers=("gr",), controllers_=("ppo",))
+    assert len(specs) == 36
+    docked = [run_one(spec)["row"]["success"] for spec in specs]
+    assert sum(docked) >= 0.99 * len(specs)
