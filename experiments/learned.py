@@ -115,7 +115,9 @@ def learned_table(trials: pd.DataFrame, set_of: dict[str, str]) -> dict:
         stats = _stats(g)
         stats["by_scenario"] = {str(s): float(c["success"].mean()) for s, c in g.groupby("scenario", sort=False)}
         out.setdefault(str(name), {}).setdefault(str(localizer), {})[str(controller)] = stats
-    return out
+    order = list(dict.fromkeys(set_of.values()))  # sets in the order given, controllers by name
+    return {name: {loc: dict(sorted(by_ctrl.items())) for loc, by_ctrl in out[name].items()}
+            for name in order if name in out}
 
 
 def table_rows(table: dict) -> list[dict]:
