@@ -224,7 +224,7 @@ EPILOG = """what each command writes (DIR is its --out):
              GR and CL with PID):
 {study_files}
   filters    the same files (summary_hard.json, figures_hard/: the harder set) and filters.csv
-  learned    the same files and learned.json, learned.md
+  learned    the same files and learned.json, learned.md, learned.csv, figures_learned/
   realism    the same files per realism profile (summary_profile-<name>.json) and realism.csv,
              figures/realism_success.png, figures/realism_errors.png
   sweep      the same files for a grid of starts and methods, envelope.json, envelope.md and
