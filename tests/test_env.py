@@ -124,7 +124,8 @@ def test_unknown_names_list_valid_choices():
         gym.make("CartDock-v0", observation="image")
     with pytest.raises(ValueError, match="start_offset"):
         gym.make("CartDock-v0").reset(seed=0, options={"start_offset": (0.1,)})
-    with pytest.raises(ValueError, match="valid: \\['start_offset', 'start_distance', 'tolerance_scale', 'robot', 'lidar'\\]"):
+    valid = r"valid: \['start_offset', 'start_distance', 'tolerance_scale', 'robot', 'lidar'\]"
+    with pytest.raises(ValueError, match=valid):
         gym.make("CartDock-v0").reset(seed=0, options={"start": 1})
 
 

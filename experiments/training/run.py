@@ -77,7 +77,7 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
     if verbose:
         formats.insert(0, "stdout")
     model.set_logger(configure(str(out / "logs"), formats))
-    saver = policy_saver(config, venv)
+    saver = policy_saver(config, venv, command)
     callbacks = [curriculum_callback()(config.timesteps)]
     eval_env = None
     if config.eval_freq:
@@ -123,7 +123,13 @@ def _last_eval_success(out: Path) -> float | None:
         return float(np.mean(data["successes"][-1]))
 
 
-def policy_saver(config: TrainConfig, venv):
+def saved_record(command: str, timesteps: int, saved_as: str) -> dict:
+    """What a checkpoint's or best policy's JSON says of its training: the command and the steps."""
+    return {"timesteps": int(timesteps), "training": {"command": command, "timesteps": int(timesteps),
+                                                      "saved_as": saved_as}}
+
+
+def policy_saver(config: TrainConfig, venv, command: str):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class PolicySaver(BaseCallback):
@@ -137,11 +143,11 @@ def policy_saver(config: TrainConfig, venv):
 
         def _on_step(self) -> bool:
             if self.every == 0:
-                save_policy(self.stem, self.model, venv, config, {"timesteps": int(self.num_timesteps)})
+                save_policy(self.stem, self.model, venv, config, saved_record(command, self.num_timesteps, "best"))
             elif self.num_timesteps >= self._next:
                 self._next += self.every
                 save_policy(f"{self.stem}_{self.num_timesteps}_steps", self.model, venv, config,
-                            {"timesteps": int(self.num_timesteps)})
+                            saved_record(command, self.num_timesteps, "checkpoint"))
             return True
 
     return PolicySaver
