@@ -93,6 +93,7 @@ OUTPUTS = (
     ("filters.csv", "cartdock filters: raw vs EKF vs UKF per localizer"),
     ("learned.json", "cartdock learned: the learned policy against PID"),
     ("learned.md", "cartdock learned: the same table in Markdown"),
+    ("learned.csv", "cartdock learned: the same table, one row per set, localizer and controller"),
     (REALISM_CSV, "cartdock realism: success and stop errors per profile, localizer, controller, de-skew"),
     (SENSITIVITY_CSV, "cartdock sensitivity: success (Wilson 95 %) and stop errors per setting and method"),
     (SENSITIVITY_MD, "cartdock sensitivity: that table and the paper's claims per setting, in Markdown"),

@@ -27,7 +27,7 @@ import threading
 import zlib
 from collections.abc import Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,9 +44,12 @@ from experiments import env_overrides
 from experiments.backends import check_backend
 from experiments.io import TRAJECTORIES_CSV, TRIALS_CSV, TRIALS_DIR, write_atomic
 
-CONDITIONS = ("paper", "hard")
+CONDITIONS = ("paper", "hard", "worn")
 # The harder set: noisier, lossier lidars and starts up to +-100 mm / +-20 deg.
 HARD_LIDAR: dict = {"range_sigma": 0.005, "range_sigma_per_m": 0.005, "dropout": 0.10}
+# The worn-drive set: the harder set with a worn drive, odometry reading 3 % long (RobotSpec.odom_scale_bias,
+# on top of the default per-episode error) and a motor lag of 0.15 s (assumed figures for a worn, loaded drive)
+WORN_ROBOT: dict = {"odom_scale_bias": 0.03, "motor_lag": 0.15}
 HARD_OFFSET_LIMITS = (0.10, math.radians(20.0))
 TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller", "start_y_mm", "start_yaw_deg",
                  "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",
@@ -128,7 +131,8 @@ def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequenc
 
     condition "paper": the paper's three start offsets (``starts`` limits them to the first n).
     condition "hard": ``starts`` (default 3) offsets drawn uniformly within HARD_OFFSET_LIMITS,
-    the same for every scenario, with noisier lidars (HARD_LIDAR). ``controller_paths`` maps a
+    the same for every scenario, with noisier lidars (HARD_LIDAR); condition "worn": the same
+    offsets and lidars with a worn drive (WORN_ROBOT). ``controller_paths`` maps a
     learned controller's name ("ppo", "sac") to the saved policy its trials load. ``profile`` (a
     `dock_env.realism` profile) and ``deskew`` apply to every trial and leave the seeds as they are:
     the same trial under another profile faces the same scene, start and noise draws.
@@ -153,18 +157,21 @@ def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequenc
         offsets = [(float(rng.uniform(-y_max, y_max)), float(rng.uniform(-yaw_max, yaw_max)))
                    for _ in range(starts or 3)]
     paths = dict(controller_paths or {})
+    seeded = "hard" if condition == "worn" else condition  # worn trials face the hard trials' scenes and noise
     return [TrialSpec(condition, scenario, loc, ctrl, k, y, yaw, rep,
-                      trial_seed(base_seed, condition, scenario, k, rep), str(paths.get(ctrl, "")), profile, deskew)
+                      trial_seed(base_seed, seeded, scenario, k, rep), str(paths.get(ctrl, "")), profile, deskew)
             for scenario in scenarios for k, (y, yaw) in enumerate(offsets) for rep in range(reps)
             for loc in localizers for ctrl in controllers_]
 
 
 def make_env(spec: TrialSpec):
-    """The env of a trial: its scenario and localizer, the condition's lidar, the trial's env
+    """The env of a trial: its scenario and localizer, the condition's lidar and drive, the trial's env
     overrides (`experiments.env_overrides`), the realism profile on top."""
-    lidar = LidarSpec(**HARD_LIDAR) if spec.condition == "hard" else LidarSpec()
+    lidar = LidarSpec(**HARD_LIDAR) if spec.condition in ("hard", "worn") else LidarSpec()
     specs = env_overrides.env_kwargs(spec.env_overrides, lidar)
     lidar, task = specs.pop("lidar"), specs.pop("task")
+    if spec.condition == "worn":
+        specs["robot"] = replace(specs["robot"], **WORN_ROBOT)
     return gym.make(dock_env.ENV_ID, scenario=spec.scenario, localizer=spec.localizer, deskew=spec.deskew,
                     prior=spec.prior, **specs, **realism_kwargs(spec.profile, lidar=lidar, task=task))
 

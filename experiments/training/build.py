@@ -9,8 +9,9 @@ from typing import Any
 from controllers.learned import PolicyAdapterWrapper
 from controllers.policy_io import vecnormalize_path
 from dock_env import LidarSpec, OracleLocalizer
-from experiments.training.config import TrainConfig
+from experiments.training.config import TrainConfig, reward_spec
 from experiments.training.curriculum import CurriculumEnv
+from experiments.training.randomization import parse_ranges
 
 
 def _localizer(config: TrainConfig):
@@ -21,9 +22,11 @@ def _localizer(config: TrainConfig):
 
 
 def env_kwargs(config: TrainConfig) -> dict:
-    kwargs = {}
+    kwargs: dict = {}
     if (config.lidar_range_sigma, config.lidar_dropout) != (LidarSpec().range_sigma, LidarSpec().dropout):
         kwargs["lidar"] = LidarSpec(range_sigma=config.lidar_range_sigma, dropout=config.lidar_dropout)
+    if config.reward:
+        kwargs["reward"] = reward_spec(config)
     return kwargs
 
 
@@ -61,9 +64,12 @@ def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
                             curriculum_start=config.curriculum_start, distance_start=config.distance_start,
                             tolerance_start=config.tolerance_start if training else 1.0,
                             tolerance_end=config.tolerance_end if training else 1.0,
-                            progress=0.0 if training else 1.0, wrapper=_wrapper(config),
+                            progress=0.0 if training else 1.0, wrapper=_wrapper(config), env_id=config.env_id,
+                            randomize=parse_ranges(config.randomize) if training else (),
                             **env_kwargs(config))
-        return Monitor(PolicyAdapterWrapper(env, config.deadzone), info_keywords=("is_success",))
+        adapted = PolicyAdapterWrapper(env, config.deadzone, None if config.belief == "raw" else config.belief,
+                                       residual=config.residual or None)
+        return Monitor(adapted, info_keywords=("is_success",))
 
     return build
 
@@ -119,7 +125,8 @@ def build_model(config: TrainConfig, venv):
                    gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
                    policy_kwargs=kwargs, seed=config.seed, device="cpu", verbose=0)
     her: dict[str, Any] = {"replay_buffer_class": HerReplayBuffer,
-           "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future"}} if config.her else {}
+           "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",
+                                    "copy_info_dict": True}} if config.her else {}  # v2's reward reads the infos
     return SAC(policy, venv, learning_rate=lr, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.sac_batch_size, gamma=config.gamma,
                train_freq=config.train_freq, gradient_steps=config.gradient_steps,

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-import dock_env
 from controllers.base import EnvBinding
 from controllers.learned import FEATURE_NAMES
+from controllers.pid import PIDParams
 from controllers.policy_io import FEATURES_VERSION, write_policy
 from experiments.io import git_commit, manifest, write_json
 from experiments.training.build import (
@@ -20,7 +21,8 @@ from experiments.training.build import (
     resume_model,
     scan_extractor_record,
 )
-from experiments.training.config import TrainConfig, train_config_record
+from experiments.training.config import TrainConfig, reward_spec, train_config_record
+from experiments.training.randomization import parse_ranges
 
 
 def tensorboard_available() -> bool:
@@ -43,7 +45,12 @@ def policy_config(config: TrainConfig, binding: EnvBinding) -> dict:
             "net_arch": list(config.net_arch),
             "task": {"stop_distance": binding.stop_distance, "control_dt": binding.dt},
             "robot": {"v_max": binding.v_max, "omega_max": binding.omega_max},
-            "env": {"id": dock_env.ENV_ID, "scenarios": list(config.scenarios), "localizer": config.localizer,
+            "belief": None if config.belief == "raw" else config.belief,
+            "residual": list(config.residual) or None,
+            "residual_base": asdict(PIDParams()) if config.residual else None,
+            "env": {"id": config.env_id, "reward": asdict(reward_spec(config)),
+                    "randomize": [r.text for r in parse_ranges(config.randomize)],
+                    "scenarios": list(config.scenarios), "localizer": config.localizer,
                     "oracle": {"sigma_xy": config.oracle_sigma_xy, "sigma_yaw_deg": config.oracle_sigma_yaw_deg,
                                "dropout": config.oracle_dropout},
                     "lidar": {"range_sigma": config.lidar_range_sigma, "dropout": config.lidar_dropout},
@@ -90,7 +97,7 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
     if verbose:
         formats.insert(0, "stdout")
     model.set_logger(configure(str(out / "logs"), formats))
-    saver = policy_saver(config, venv)
+    saver = policy_saver(config, venv, command)
     callbacks = [curriculum_callback()(config.timesteps)]
     eval_env = None
     if config.eval_freq:
@@ -140,7 +147,13 @@ def _last_eval_success(out: Path) -> float | None:
         return float(np.mean(data["successes"][-1]))
 
 
-def policy_saver(config: TrainConfig, venv):
+def saved_record(command: str, timesteps: int, saved_as: str) -> dict:
+    """What a checkpoint's or best policy's JSON says of its training: the command and the steps."""
+    return {"timesteps": int(timesteps), "training": {"command": command, "timesteps": int(timesteps),
+                                                      "saved_as": saved_as}}
+
+
+def policy_saver(config: TrainConfig, venv, command: str):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class PolicySaver(BaseCallback):
@@ -158,11 +171,11 @@ def policy_saver(config: TrainConfig, venv):
 
         def _on_step(self) -> bool:
             if self.every == 0:
-                save_policy(self.stem, self.model, venv, config, {"timesteps": int(self.num_timesteps)})
+                save_policy(self.stem, self.model, venv, config, saved_record(command, self.num_timesteps, "best"))
             elif self.num_timesteps >= self._next:
                 self._next += self.every
                 save_policy(f"{self.stem}_{self.num_timesteps}_steps", self.model, venv, config,
-                            {"timesteps": int(self.num_timesteps)})
+                            saved_record(command, self.num_timesteps, "checkpoint"))
             return True
 
     return PolicySaver
