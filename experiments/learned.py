@@ -88,7 +88,9 @@ def _flag(column: pd.Series) -> pd.Series:
     return column.astype(str).str.lower().isin(["true", "1", "1.0"])
 
 
-def _stats(g: pd.DataFrame) -> dict[str, Any]:
+def controller_stats(g: pd.DataFrame) -> dict[str, Any]:
+    """Success (Wilson 95 %), collisions, stop-error mean and sd, median time to stop and path length
+    of one group of trials (``success``/``collided`` as bools, errors over the successful trials)."""
     ok = g[g["success"]]
     n, k = int(len(g)), int(g["success"].sum())
     low, high = wilson_interval(k, n)
@@ -112,7 +114,7 @@ def learned_table(trials: pd.DataFrame, set_of: dict[str, str]) -> dict:
     df["success"], df["collided"] = _flag(df["success"]), _flag(df["collided"])
     out: dict = {}
     for (name, localizer, controller), g in df.groupby(["set", "localizer", "controller"], sort=False):
-        stats = _stats(g)
+        stats = controller_stats(g)
         stats["by_scenario"] = {str(s): float(c["success"].mean()) for s, c in g.groupby("scenario", sort=False)}
         out.setdefault(str(name), {}).setdefault(str(localizer), {})[str(controller)] = stats
     order = list(dict.fromkeys(set_of.values()))  # sets in the order given, controllers by name

@@ -38,9 +38,8 @@ import numpy as np
 import pandas as pd
 
 from experiments.io import manifest, write_atomic, write_json
-from experiments.learned import learned_table, learned_trials
+from experiments.learned import controller_stats, learned_trials
 from experiments.protocol import CONDITIONS, run_trials
-from experiments.stats.descriptive import wilson_interval
 
 LOCALIZER = "gr"
 METHODS = ("gr/pid", "gr/ppo", "scan/ppo")
@@ -51,7 +50,7 @@ def comparison_trials(policy: str | Path, reps: int = 3, base_seed: int = 0, qui
                       conditions: Sequence[str] = ("paper", "hard")) -> dict[str, list]:
     """{sub-study: trial specs}: PID and the shipped PPO in ``estimate``, the scan policy in ``scan``."""
     common: dict[str, Any] = {"localizers": (LOCALIZER,), "reps": reps, "base_seed": base_seed, "quick": quick,
-              "conditions": conditions}
+              "sets": conditions}
     return {"estimate": learned_trials("ppo", baselines=("pid",), **common),
             "scan": learned_trials("ppo", baselines=(), path=str(policy), **common)}
 
@@ -105,23 +104,27 @@ def method_of(row: pd.Series) -> str:
 
 
 def comparison_table(trials: pd.DataFrame) -> dict:
-    """{condition: {method: stats}}: `learned_table`'s statistics over all scenarios, plus the
-    success count's Wilson 95 % interval and GR's median ms per scan (0 for the scan policy)."""
+    """{condition: {method: stats}}: `experiments.learned.controller_stats` over all scenarios, with
+    the success count's Wilson 95 % interval as ``wilson_95``, each stop error's mean, sd and largest
+    |e| over the successful trials, and GR's median ms per scan (0 for the scan policy)."""
     df = trials.copy()
-    df["controller"] = [method_of(row) for _, row in df.iterrows()]
-    df["localizer"] = "all"
-    table = learned_table(df)
+    df["method"] = [method_of(row) for _, row in df.iterrows()]
+    df["success"], df["collided"] = df["success"].astype(bool), df["collided"].astype(bool)
+    if "path_length_m" not in df:
+        df["path_length_m"] = np.nan
     out: dict = {}
-    for condition, by_loc in table.items():
-        for method, cells in by_loc["all"].items():
-            stats = dict(cells["all"])
-            k = int(round(stats["success_rate"] * stats["n"]))
-            stats["successes"] = k
-            stats["wilson_95"] = list(wilson_interval(k, stats["n"]))
-            rows = df[(df["condition"] == condition) & (df["controller"] == method)]
-            stats["localizer_ms_median"] = (0.0 if method == "scan/ppo" else
-                                            float(rows["loc_ms_median"].astype(float).median()))
-            out.setdefault(condition, {})[method] = stats
+    for (condition, method), rows in df.groupby(["condition", "method"], sort=False):
+        stats = controller_stats(rows)
+        stats["wilson_95"] = [stats["ci_low"], stats["ci_high"]]
+        ok = rows[rows["success"]]
+        for column, _ in ERROR_COLUMNS:
+            values = ok[column].astype(float)
+            stats[column] = None if values.empty else {
+                "mean": stats[f"mean_{column}"], "std": stats[f"sd_{column}"] or 0.0,
+                "max_abs": float(values.abs().max())}
+        stats["localizer_ms_median"] = (0.0 if method == "scan/ppo" else
+                                        float(rows["loc_ms_median"].astype(float).median()))
+        out.setdefault(str(condition), {})[str(method)] = stats
     return out
 
 
@@ -140,7 +143,7 @@ def comparison_markdown(table: dict, compute: dict, training: dict) -> str:
                 continue
             s = by_method[method]
             low, high = s["wilson_95"]
-            t = f"{s['time_to_dock_s']['median']:.1f}" if s["time_to_dock_s"] else "-"
+            t = "-" if s["median_time_to_stop_s"] is None else f"{s['median_time_to_stop_s']:.1f}"
             policy_ms = compute[method.split("/")[1] if method != "scan/ppo" else "scan"]
             errors = " | ".join(_error(s, column, digits) for column, digits in ERROR_COLUMNS)
             lines.append(f"| {condition} | {method} | {s['successes']}/{s['n']} ({100 * low:.0f}-{100 * high:.0f} %) "
