@@ -7,51 +7,85 @@ a trial starts 1.36 m before the mouth of a DC bay (a wall on one side, an ident
 away on the other, the paper's hardest scene), its start offset (y, yaw) uniform in +-50 mm x
 +-10 deg (the paper's SLAM accuracy), with the default sensors, drive and cart.
 
-===================== ======================================= ================================ =========================================== ===========================================
-family                what varies                             range                            why it is hard                              source of the range
-===================== ======================================= ================================ =========================================== ===========================================
-``start_distance``    start distance to the mouth             0.8 - 2.5 m                      far: fewer points per rail, the neighbour   the issue (0.8 - 2.5 m); 0.8 m leaves the
-                                                                                               seen as well as the target; near: 0.7 m     robot 0.7 m to S
-                                                                                               to correct 10 deg
-``start_offset``      lateral and yaw start offset            +-150 mm x +-20 deg              the target off the axis, the neighbour      the issue (+-150 mm / +-20 deg): a SLAM
-                                                                                               nearer the line of sight; 1.26 m to turn    hand-over three times the paper's
-``decoy_range``       DC from afar: distance, offset and      1.8 - 2.5 m, +-100 mm x +-15     the identical neighbour 0.5 - 0.8 m aside   the issue's held-out case (2.0 m, 100 mm,
-                      the neighbour's gap and side            deg, gap 0.05 - 0.40 m           is as visible as the target                 15 deg; gaps 0.05 - 0.40 m)
-``tight_walls``       TW bay gap (walls left, right, back)    0.02 - 0.10 m                    walls parallel to the rails and close: they the paper's "no more than 100 mm" down to
-                                                                                               merge with the rails' outer faces           a hand's width
-``wall_gap``          SW: the wall's gap and side             0.05 - 0.40 m                    at 0.30 m the wall and the near rail form a the issue's gap range for decoys
-                                                                                               line pair one rail gap apart: a false cart
-``clutter``           the ``random`` scene (0-3 walls, 0-4    its own draws; start +-100 mm x  L-pallets and walls form rail-like line     `dock_env.scenarios` (``random``)
-                      L-pallets, maybe a neighbour cart)      +-20 deg                         pairs anywhere
-``noisy_lidar``       range noise sigma = a + b r, dropout    a 5 - 10 mm, b 0.2 - 0.5 %,      wider lines, fewer points per rail          the issue (sigma 10 mm, 8 % dropouts)
-                                                              dropout 2 - 8 %
-``coarse_lidar``      beams per revolution of each unit       200 - 400 (1.8 - 0.9 deg)        few points per rail at range: short Hough   cheaper units (an RPLiDAR A1 has ~1 deg
-                                                                                               segments                                    at 5.5 Hz); the default A2 has 800
-``short_range``       the lidars' maximum range, start        2.0 - 3.0 m; 1.36 - 2.0 m        the far ends of the rails out of range at   the localizers' ``far_ends_out`` case
-                      distance                                                                 the start                                   (range 2.0 m)
-``worn_drive``        odometry scale error (per episode,      sigma 3 %; lag 0.05 - 0.20 s;    the prior and the EKF carried by odometry   the issue (3 % scale error, 0.15 s lag);
-                      Gaussian), motor lag, acceleration      accel 0.25 - 0.50 m/s^2          drift; the drive answers late               accel down to half the default
-``cart_dims``         the cart: rail gap, rail length, leg    0.40 - 0.50 m, 0.8 - 1.6 m,      other line-pair spacings and lengths (the   carts of other makes; 0.40 m leaves the
-                      length (the neighbour alike)            0.08 - 0.20 m                    localizers read the env's cart spec)        0.35 m robot 25 mm a side
-``rotating_lidar``    the paper's sensing: rotating A2 scans  profile ``skew`` + mixed pixels, skewed scans (10 Hz sweeps half a turn   `dock_env.realism` ``paper`` (the paper's
-                      (profile ``skew``), mixed pixels,       incidence, mount errors; start   apart), mixed pixels at depth jumps, mount  robot) at 10 Hz control: the shipped
-                      incidence effects, mount errors         1.36 - 2.0 m                     errors                                      learned policy refuses the 5 Hz loop
-``decoys_both``       identical carts on both sides: each     gaps 0.05 - 0.40 m each; 1.36 -  two decoys, one either side, each 0.5 - 0.8  the issue (decoys on either or both sides)
-                      one's gap; start distance and offset    2.5 m; +-100 mm x +-15 deg       m aside
-``decoy_moved``       DC's neighbour shifted along the rails, gap 0.05 - 0.40 m, shift +-0.4   its rails no longer line up with the        the issue (shifted, rotated neighbours of
-                      turned, half the time of another make;  m, turn +-10 deg; other cart as  target's: it can look nearer, or more like  other dimensions); redrawn when it would
-                      start distance and offset               ``cart_dims``; 1.36 - 2.5 m      the expected pose                           turn into the target's envelope
-``occlusion``         a 0.6 x 0.4 m tote (turned +-20 deg) or from 0.25 - 0.35 m beside the    one leg and the near end of one rail hidden the localizers' ``tote`` and ``legs``
-                      a standing person's feet (0.12 m, 0.15  axis, 0.25 - 0.7 m before the                                               cases, moved clear of the robot's path
-                      - 0.25 m apart) by the mouth, on the    mouth
-                      neighbour's side
-``pallet_bay``        2 - 4 L-pallets (bars 0.6 - 1.2 m, legs a rail gap (+-1 cm) beyond the    wall and pallet faces one rail gap apart:   the localizers' ``pallet_bay`` case
-                      0.1 - 0.3 m) in front of a TW bay;      wall or the previous pallet,     line pairs like a cart's rails
-                      start distance                          0.9 - 2.4 m out; 1.0 - 2.0 m
-``walking_person``    a person (`dock_env.people`) crossing   0.9 - 1.15 m before the mouth,   legs moving through the view while the      the issue (a walking person crossing the
-                      between the robot and the cart; start   1.2 - 1.5 m/s; 2.0 - 2.5 m       robot first looks                           view); timed to be out of the robot's way
-                      distance
-===================== ======================================= ================================ =========================================== ===========================================
+``start_distance``
+    Varies: start distance to the mouth; range: 0.8 - 2.5 m. Hard: far: fewer points per
+    rail, the neighbour seen as well as the target; near: 0.7 m to correct 10 deg. Range from
+    the issue (0.8 - 2.5 m); 0.8 m leaves the robot 0.7 m to S.
+``start_offset``
+    Varies: lateral and yaw start offset; range: +-150 mm x +-20 deg. Hard: the target
+    off the axis, the neighbour nearer the line of sight; 1.26 m to turn. Source: the issue
+    (+-150 mm / +-20 deg): a SLAM hand-over three times the paper's.
+``decoy_range``
+    Varies: DC from afar: distance, offset and the neighbour's gap and side; range: 1.8 - 2.5 m,
+    +-100 mm x +-15 deg, gap 0.05 - 0.40 m. Hard: the identical neighbour 0.5 - 0.8 m
+    aside is as visible as the target. Source: the issue's held-out case (2.0 m, 100 mm, 15
+    deg; gaps 0.05 - 0.40 m).
+``tight_walls``
+    Varies: TW bay gap (walls left, right, back); range: 0.02 - 0.10 m. Hard: walls
+    parallel to the rails and close: they merge with the rails' outer faces. Source: the
+    paper's "no more than 100 mm" down to a hand's width.
+``wall_gap``
+    Varies: SW: the wall's gap and side; range: 0.05 - 0.40 m. Hard: at 0.30 m the wall
+    and the near rail form a line pair one rail gap apart: a false cart. Source: the issue's
+    gap range for decoys.
+``clutter``
+    Varies: the ``random`` scene (0-3 walls, 0-4 L-pallets, maybe a neighbour cart); range: its
+    own draws; start +-100 mm x +-20 deg. Hard: L-pallets and walls form rail-like line
+    pairs anywhere. Source: `dock_env.scenarios` (``random``).
+``noisy_lidar``
+    Varies: range noise sigma = a + b r, dropout; range: a 5 - 10 mm, b 0.2 - 0.5 %, dropout 2 -
+    8 %. Hard: wider lines, fewer points per rail. Source: the issue (sigma 10 mm, 8 %
+    dropouts).
+``coarse_lidar``
+    Varies: beams per revolution of each unit; range: 200 - 400 (1.8 - 0.9 deg). Hard because
+    few points per rail at range: short Hough segments. Source: cheaper units (an RPLiDAR A1
+    has ~1 deg at 5.5 Hz); the default A2 has 800.
+``short_range``
+    Varies: the lidars' maximum range, start distance; range: 2.0 - 3.0 m; 1.36 - 2.0 m. Hard
+    because the far ends of the rails out of range at the start. Source: the localizers'
+    ``far_ends_out`` case (range 2.0 m).
+``worn_drive``
+    Varies: odometry scale error (per episode, Gaussian), motor lag, acceleration; range: sigma
+    3 %; lag 0.05 - 0.20 s; accel 0.25 - 0.50 m/s^2. Hard: the prior and the EKF carried
+    by odometry drift; the drive answers late. Source: the issue (3 % scale error, 0.15 s
+    lag); accel down to half the default.
+``cart_dims``
+    Varies: the cart: rail gap, rail length, leg length (the neighbour alike); range: 0.40 -
+    0.50 m, 0.8 - 1.6 m, 0.08 - 0.20 m. Hard: other line-pair spacings and lengths (the
+    localizers read the env's cart spec). Source: carts of other makes; 0.40 m leaves the
+    0.35 m robot 25 mm a side.
+``rotating_lidar``
+    Varies: the paper's sensing: rotating A2 scans (profile ``skew``), mixed pixels, incidence
+    effects, mount errors; range: profile ``skew`` + mixed pixels, incidence, mount errors;
+    start 1.36 - 2.0 m. Hard: skewed scans (10 Hz sweeps half a turn   `do apart), mixed
+    pixels at depth jumps, mount errors. Source: ck_env.realism` ``paper`` (the paper's
+    robot) at 10 Hz control: the shipped learned policy refuses the 5 Hz loop.
+``decoys_both``
+    Varies: identical carts on both sides: each one's gap; start distance and offset; range:
+    gaps 0.05 - 0.40 m each; 1.36 - 2.5 m; +-100 mm x +-15 deg. Hard: two decoys, one
+    either side, each 0.5 - 0.8 m aside. Source: the issue (decoys on either or both sides).
+``decoy_moved``
+    Varies: DC's neighbour shifted along the rails, turned, half the time of another make; start
+    distance and offset; range: gap 0.05 - 0.40 m, shift +-0.4 m, turn +-10 deg; other cart as
+    ``cart_dims``; 1.36 - 2.5 m. Hard: its rails no longer line up with the target's: it
+    can look nearer, or more like the expected pose. Source: the issue (shifted, rotated
+    neighbours of other dimensions); redrawn when it would turn into the target's envelope.
+``occlusion``
+    Varies: a 0.6 x 0.4 m tote (turned +-20 deg) or a standing person's feet (0.12 m, 0.15 -
+    0.25 m apart) by the mouth, on the neighbour's side; range: from 0.25 - 0.35 m beside the
+    axis, 0.25 - 0.7 m before the mouth. Hard: one leg and the near end of one rail
+    hidden c. Source: the localizers' ``tote`` and ``legs`` ases, moved clear of the robot's
+    path.
+``pallet_bay``
+    Varies: 2 - 4 L-pallets (bars 0.6 - 1.2 m, legs 0.1 - 0.3 m) in front of a TW bay; start
+    distance; range: a rail gap (+-1 cm) beyond the wall or the previous pallet, 0.9 - 2.4 m
+    out; 1.0 - 2.0 m. Hard: wall and pallet faces one rail gap apart: line pairs like a
+    cart's rails. Source: the localizers' ``pallet_bay`` case.
+``walking_person``
+    Varies: a person (`dock_env.people`) crossing between the robot and the cart; start
+    distance; range: 0.9 - 1.15 m before the mouth, 1.2 - 1.5 m/s; 2.0 - 2.5 m. Hard because
+    legs moving through the view while the robot first looks. Source: the issue (a walking
+    person crossing the view); timed to be out of the robot's way.
 
 A family's scene must be buildable (no solid over the robot's start, no neighbour or object in
 the target's envelope): a draw that is not is redrawn from the same stream (`MAX_REDRAWS`), which

@@ -133,7 +133,8 @@ START_CONTACT_STEPS = 2  # a collision within this many steps: the robot started
 def cause(outcome: str, steps: int, late_est_rate: float, late_est_err_mm: float, gap: float) -> str:
     """The likely cause of a failure: ``infeasible_start`` (a contact within `START_CONTACT_STEPS`),
     ``localizer_missed`` (estimates in under half of the last `LATE_STEPS` steps: the controller
-    stopped or drove blind), ``localizer_wrong_target`` (a late estimate more than ``gap / 2`` off), ``localizer_error`` (off by more than the 35 mm tolerance), else ``controller``
+    stopped or drove blind), ``localizer_wrong_target`` (a late estimate more than ``gap / 2`` off),
+    ``localizer_error`` (off by more than the 35 mm tolerance), else ``controller``
     (it believed the right pose and still failed)."""
     if outcome == "collision" and steps <= START_CONTACT_STEPS:
         return "infeasible_start"
@@ -164,7 +165,8 @@ def failures(trials: pd.DataFrame, specs: Sequence[TrialSpec], out: str | Path) 
 
 
 def _pct(c: dict) -> str:
-    return f"{100 * c['rate']:.0f} % ({c['successes']}/{c['n']}; {100 * c['wilson_low']:.0f}-{100 * c['wilson_high']:.0f})"
+    interval = f"{100 * c['wilson_low']:.0f}-{100 * c['wilson_high']:.0f}"
+    return f"{100 * c['rate']:.0f} % ({c['successes']}/{c['n']}; {interval})"
 
 
 def table(summary: dict) -> tuple[list[str], list[list[str]]]:
@@ -228,8 +230,8 @@ def success_figure(summary: dict):
         rate = np.array([100 * c["rate"] for c in cells if c])
         low = np.array([100 * c["wilson_low"] for c in cells if c])
         high = np.array([100 * c["wilson_high"] for c in cells if c])
-        ax.errorbar(rate, y, xerr=[np.maximum(rate - low, 0), np.maximum(high - rate, 0)], fmt=marker, color=colour, ms=5, capsize=2, lw=1.2,
-                    label=method)
+        ax.errorbar(rate, y, xerr=[np.maximum(rate - low, 0), np.maximum(high - rate, 0)], fmt=marker,
+                    color=colour, ms=5, capsize=2, lw=1.2, label=method)
     for threshold, style, align in ((99, "--", "left"), (95, ":", "right")):
         ax.axvline(threshold, color="0.4", ls=style, lw=1)
         ax.text(threshold, -0.75, f" {threshold} % ", ha=align, va="center", fontsize=7, color="0.3")
@@ -244,7 +246,8 @@ def success_figure(summary: dict):
     return fig
 
 
-def write_summary(trials: pd.DataFrame, specs: Sequence[TrialSpec], out: str | Path, timing: dict | None = None) -> dict:
+def write_summary(trials: pd.DataFrame, specs: Sequence[TrialSpec], out: str | Path,
+                  timing: dict | None = None) -> dict:
     """robustness.json, robustness.md, robustness_failures.csv and figures/robustness_success.png;
     returns the summary (with ``timing``)."""
     out = Path(out)
