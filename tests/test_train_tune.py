@@ -144,9 +144,14 @@ def test_an_interrupted_sweep_resumes_without_rerunning_finished_trials(sweep):
     assert (short_dir / "result.json").read_text() == short_before  # not one more report
     long_reports = _results(next((out / "tune").glob(f"run_trial_*timesteps={LONG}*")))
     steps = [r["timesteps"] for r in long_reports]
-    # the long trial went on from its checkpoint: no timestep count reported twice, none lost
+    # the long trial went on from the last checkpoint Tune had registered when the run stopped: its
+    # latest, or (a SIGINT between the report and Tune's state snapshot) an earlier one or none; the
+    # runs after the restore repeat no step and lose none, and the trial ends at LONG
     assert long_reports[:len(long_before)] == long_before and len(long_before) >= 1
-    assert steps == sorted(set(steps)) and steps[-1] == LONG
+    after = steps[len(long_before):]
+    assert after == sorted(set(after)) and after[-1] == LONG
+    assert after[0] <= long_before[-1]["timesteps"] + BASE.eval_freq
+    assert sorted(set(steps)) == list(range(BASE.eval_freq, LONG + 1, BASE.eval_freq))
 
 
 def test_trials_report_every_evaluation_and_the_table_holds_their_last(sweep):
