@@ -1,7 +1,7 @@
 """`ScanObservation`: a CartDock env observed as raw lidar ranges plus odometry and the last command.
 
 A wrapper that changes only the observation (Gymnasium's ``ObservationWrapper`` pattern, with the
-action passed on unchanged): whatever the wrapped env's own observation mode, the agent sees
+action passed on unchanged): whatever the wrapped env's own observation mode, the policy sees
 
 | key        | shape                | unit          | meaning                                              |
 |------------|----------------------|---------------|------------------------------------------------------|
