@@ -51,8 +51,11 @@ def comparison_trials(policy: str | Path, reps: int = 3, base_seed: int = 0, qui
     """{sub-study: trial specs}: PID and the shipped PPO in ``estimate``, the scan policy in ``scan``."""
     common: dict[str, Any] = {"localizers": (LOCALIZER,), "reps": reps, "base_seed": base_seed, "quick": quick,
               "sets": conditions}
-    return {"estimate": learned_trials("ppo", baselines=("pid",), **common),
-            "scan": learned_trials("ppo", baselines=(), path=str(policy), **common)}
+    def flat(sets: dict[str, list]) -> list:
+        return [spec for specs in sets.values() for spec in specs]
+
+    return {"estimate": flat(learned_trials("ppo", baselines=("pid",), **common)),
+            "scan": flat(learned_trials("ppo", baselines=(), path=str(policy), **common))}
 
 
 def predict_ms(controller, steps: int = 100, scenario: str = "DC", seed: int = 0) -> float:

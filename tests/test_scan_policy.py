@@ -182,3 +182,19 @@ def test_comparison_table_separates_the_two_ppo_studies_with_wilson_intervals():
     assert table["scan/ppo"]["localizer_ms_median"] == 0.0 and table["gr/pid"]["localizer_ms_median"] == 2.0
     text = comparison_markdown({"paper": table}, {"pid": 0.1, "ppo": 0.2, "scan": 1.5}, {})
     assert "| paper | scan/ppo | 9/12 (47-91 %) |" in text and "| 0.00 + 1.50 |" in text
+
+
+def test_comparison_trials_pair_the_scan_policy_with_the_baselines_on_the_same_trials():
+    from experiments.protocol import TrialSpec
+    from experiments.scan_comparison import comparison_trials
+
+    studies = comparison_trials("policy/model.zip", quick=True)
+    assert set(studies) == {"estimate", "scan"}
+    assert all(isinstance(t, TrialSpec) for specs in studies.values() for t in specs)
+    scan, estimate = studies["scan"], studies["estimate"]
+    assert {t.controller_path for t in scan} == {"policy/model.zip"} and {t.controller for t in scan} == {"ppo"}
+    assert {t.controller for t in estimate} == {"pid", "ppo"} and {t.localizer for t in scan + estimate} == {"gr"}
+    # the same trials (conditions, scenes, starts, seeds) for every controller
+    key = lambda t: (t.condition, t.scenario, t.start_index, t.rep, t.seed)  # noqa: E731
+    assert sorted(map(key, scan)) == sorted({key(t) for t in estimate})
+    assert {"paper", "hard"} <= {t.condition for t in scan}
