@@ -294,10 +294,15 @@ def _add_study_arguments(parser: argparse.ArgumentParser, out: str) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed of the per-trial SeedSequence")
     parser.add_argument("--quick", action="store_true",
                         help="one start pose and fewer repetitions (a smoke test; CI)")
+    _add_run_arguments(parser, "a study made with other settings")
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser, other: str) -> None:
+    """--no-progress and --force of a resumable command; ``other``: what a refused DIR holds."""
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (on stderr) while trials run")
     parser.add_argument("--force", action="store_true",
-                        help="delete the results already in DIR and run every trial again (needed when DIR "
-                             "holds a study made with other settings)")
+                        help=f"delete the results already in DIR and run every trial again (needed when DIR "
+                             f"holds {other})")
 
 
 def _add_backend_arguments(parser: argparse.ArgumentParser) -> None:
@@ -403,10 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "experiments/grids/envelope.json, 1,260 trials)")
     sweep.add_argument("--quick", action="store_true", help="the 12-trial grid experiments/grids/quick.json (CI)")
     sweep.add_argument("--jobs", type=_positive_int, default=2, help="parallel workers (local processes or Ray CPUs)")
-    sweep.add_argument("--no-progress", action="store_true", help="no progress bar (on stderr) while trials run")
-    sweep.add_argument("--force", action="store_true",
-                       help="delete the results already in DIR and run every trial again (needed when DIR "
-                            "holds a sweep of another grid)")
+    _add_run_arguments(sweep, "a sweep of another grid")
     _add_backend_arguments(sweep)
     sweep.set_defaults(func=_sweep)
 

@@ -10,7 +10,7 @@ def _names(text: str) -> list[str]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from experiments.cli import _add_backend_arguments, _positive_int
+    from experiments.cli import _add_backend_arguments, _add_run_arguments, _positive_int
     from experiments.robustness import DEFAULT_N, FAMILIES, METHODS, QUICK_N
 
     parser = sub.add_parser("robustness", help="the robustness suite: families of hard trials beyond the paper's "
@@ -28,10 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="base seed of every family's draws and trial seeds")
     parser.add_argument("--no-prior", action="store_true",
                         help="run the localizers without the navigation prior (the paper's, prior-free)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar (on stderr) while trials run")
-    parser.add_argument("--force", action="store_true",
-                        help="delete the results already in DIR and run every trial again (needed when DIR "
-                             "holds a suite run with other settings)")
+    _add_run_arguments(parser, "a suite run with other settings")
     _add_backend_arguments(parser)
     return parser
 
