@@ -57,8 +57,8 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
 ``rotating_lidar``
     Varies: the paper's sensing: rotating A2 scans (profile ``skew``), mixed pixels, incidence
     effects, mount errors; range: profile ``skew`` + mixed pixels, incidence, mount errors;
-    start 1.36 - 2.0 m. Hard: skewed scans (10 Hz sweeps half a turn   `do apart), mixed
-    pixels at depth jumps, mount errors. Source: ck_env.realism` ``paper`` (the paper's
+    start 1.36 - 2.0 m. Hard: skewed scans (10 Hz sweeps half a turn apart), mixed
+    pixels at depth jumps, mount errors. Source: `dock_env.realism` ``paper`` (the paper's
     robot) at 10 Hz control: the shipped learned policy refuses the 5 Hz loop.
 ``decoys_both``
     Varies: identical carts on both sides: each one's gap; start distance and offset; range:
@@ -74,7 +74,7 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
     Varies: a 0.6 x 0.4 m tote (turned +-20 deg) or a standing person's feet (0.12 m, 0.15 -
     0.25 m apart) by the mouth, on the neighbour's side; range: from 0.25 - 0.35 m beside the
     axis, 0.25 - 0.7 m before the mouth. Hard: one leg and the near end of one rail
-    hidden c. Source: the localizers' ``tote`` and ``legs`` ases, moved clear of the robot's
+    hidden. Source: the localizers' ``tote`` and ``legs`` cases, moved clear of the robot's
     path.
 ``pallet_bay``
     Varies: 2 - 4 L-pallets (bars 0.6 - 1.2 m, legs 0.1 - 0.3 m) in front of a TW bay; start

@@ -289,3 +289,19 @@ def test_the_shipped_policy_docks_in_at_least_99_percent_of_the_paper_protocol_w
     assert len(specs) == 36
     docked = [run_one(spec)["row"]["success"] for spec in specs]
     assert sum(docked) >= 0.99 * len(specs)
+
+
+def test_a_built_model_learns_without_writing_to_the_temp_directory(tmp_path, monkeypatch):
+    """SB3's default logger makes an empty SB3-<date> folder in the temp directory on every learn();
+    a model from `build_model` must not (torch's own cache folders are not ours to judge)."""
+    import tempfile
+
+    from experiments.training.build import build_model, build_vec_env
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    config = TrainConfig(**{**TINY, "timesteps": 128})
+    model = build_model(config, build_vec_env(config, 2))
+    model.learn(total_timesteps=128)
+    assert model.num_timesteps >= 128
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []

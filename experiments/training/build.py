@@ -120,17 +120,27 @@ def build_model(config: TrainConfig, venv):
         else:
             kwargs = {"net_arch": {"pi": arch, "vf": arch}, "activation_fn": torch.nn.Tanh,
                       "log_std_init": config.log_std_init}
-        return PPO(policy, venv, learning_rate=lr, n_steps=config.n_steps,
-                   batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
-                   gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
-                   policy_kwargs=kwargs, seed=config.seed, device="cpu", verbose=0)
+        return _quiet(PPO(policy, venv, learning_rate=lr, n_steps=config.n_steps,
+                          batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
+                          gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
+                          policy_kwargs=kwargs, seed=config.seed, device="cpu", verbose=0))
     her: dict[str, Any] = {"replay_buffer_class": HerReplayBuffer,
            "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",
                                     "copy_info_dict": True}} if config.her else {}  # v2's reward reads the infos
-    return SAC(policy, venv, learning_rate=lr, buffer_size=config.buffer_size,
-               learning_starts=config.learning_starts, batch_size=config.sac_batch_size, gamma=config.gamma,
-               train_freq=config.train_freq, gradient_steps=config.gradient_steps,
-               policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu", verbose=0, **her)
+    return _quiet(SAC(policy, venv, learning_rate=lr, buffer_size=config.buffer_size,
+                      learning_starts=config.learning_starts, batch_size=config.sac_batch_size, gamma=config.gamma,
+                      train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+                      policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu", verbose=0, **her))
+
+
+def _quiet(model):
+    """``model`` with a logger that writes nothing: without one, SB3's ``learn`` makes its default
+    logger, which creates an empty folder SB3-<date> in the system's temp directory on every call.
+    `run.train` sets its own logger (OUT/logs)."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def resume_model(config: TrainConfig, stem, venv):
