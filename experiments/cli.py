@@ -17,6 +17,7 @@ from pathlib import Path
 
 import dock_env
 from controllers.policy_io import ALGOS
+from dock_env.lidar_presets import LIDAR_PRESETS, lidar_preset
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -57,8 +58,10 @@ def _replay(args: argparse.Namespace) -> int:
     from experiments.ros.replay import replay
 
     topics = [t for t in args.scan_topics.split(",") if t] if args.scan_topics else None
+    noise = lidar_preset(args.lidar_noise) if args.lidar_noise else None
     summary = replay(args.bag, args.out, localizer=args.localizer, filter=args.filter, scan_topics=topics,
-                     frame=args.frame, extrinsics=args.extrinsic, deskew=not args.no_deskew, odom_topic=args.odom)
+                     frame=args.frame, extrinsics=args.extrinsic, deskew=not args.no_deskew, odom_topic=args.odom,
+                     lidar=noise)
     print(f"replayed {summary['scans']} scans from {', '.join(summary['scan_topics'])}: {summary['estimates']} "
           f"estimates, {summary['beliefs']} beliefs, {summary['scans_per_s']:.0f} scans/s")
     print(f"wrote {args.out}/: estimates.csv, {'beliefs.csv, ' if summary['beliefs'] else ''}replay.png, "
@@ -467,6 +470,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="a laser frame's pose in --frame (m, m, rad), instead of /tf_static (repeatable)")
     replay.add_argument("--odom", default="/odom", metavar="TOPIC", help="nav_msgs/Odometry topic")
     replay.add_argument("--no-deskew", action="store_true", help="do not de-skew rotating scans by odometry")
+    replay.add_argument("--lidar-noise", default=None, metavar="PRESET", choices=sorted(LIDAR_PRESETS),
+                        help="the units' range noise, dropout and incidence limit, which a LaserScan does not carry, "
+                             "from this lidar preset (default: CartDock's default lidar's); the beams and mounts "
+                             "are read from the bag")
     replay.set_defaults(func=_replay)
     _describe(sub)
     return parser

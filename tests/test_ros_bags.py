@@ -224,6 +224,26 @@ def test_round_trip_with_rotating_deskewed_lidars(tmp_path):
     assert scan.time_increment == np.float32(lidar.time_increment) and scan.scan_time == np.float32(0.1)
 
 
+def test_replay_tells_gr_the_bags_lidar(tmp_path):
+    """A coarse, noisy lidar: GR online derives its Hough votes and band from the env's LidarSpec
+    (3 votes at 300 beams, a 0.048 m band at sigma 12 mm); offline it must get the same from the
+    bag (the beams) and ``lidar`` (the noise, which a LaserScan does not carry), and so give the
+    online estimates bit for bit."""
+    lidar = LidarSpec(n_beams=300, range_sigma=0.012, range_sigma_per_m=0.0)
+    summary = record(tmp_path / "coarse", scenario="SC", localizer="gr", episodes=1, lidar=lidar)
+    online = np.concatenate([run["estimates"] for run in summary["episodes"]])
+    result = replay(tmp_path / "coarse", tmp_path / "out", localizer="gr", lidar=LidarSpec(range_sigma=0.012,
+                                                                                           range_sigma_per_m=0.0))
+    offline = pd.read_csv(tmp_path / "out" / "estimates.csv")[["x_m", "y_m", "yaw_rad"]].to_numpy()
+    np.testing.assert_array_equal(offline, online)
+    assert result["lidar"]["derived"] and result["lidar"]["n_beams"] == 300
+    np.testing.assert_allclose(result["lidar"]["mounts"], [[m.x, m.y, m.yaw] for m in lidar.mounts], atol=1e-9)
+    untold = replay(tmp_path / "coarse", tmp_path / "untold", localizer="gr")  # default noise: a 0.02 m band
+    differs = pd.read_csv(tmp_path / "untold" / "estimates.csv")[["x_m", "y_m", "yaw_rad"]].to_numpy()
+    assert untold["lidar"]["range_sigma_m"] == LidarSpec().range_sigma
+    assert not np.array_equal(np.nan_to_num(differs), np.nan_to_num(online))
+
+
 def test_record_leaves_nothing_behind_on_error(tmp_path):
     with pytest.raises(ValueError, match="scenario"):
         record(tmp_path / "bag", scenario="XX")

@@ -1,6 +1,7 @@
 """LaserScan messages from the sim's scans and their merge (no ROS library needed)."""
 
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -8,11 +9,13 @@ import pytest
 
 import dock_env
 from dock_env import LidarSpec
+from dock_env.lidar_presets import lidar_preset
 from dock_env.deskew import deskew
 from experiments.ros.scans import (
     Extrinsic,
     LaserScanFrontEnd,
     ScanMessage,
+    lidar_spec_from_scans,
     merge_scans,
     quaternion_yaw,
     scan_messages,
@@ -119,3 +122,52 @@ def test_cli_says_how_to_install_rosbags(monkeypatch, tmp_path, capsys):
     assert main(["replay", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
     assert "pip install 'cartdock[ros]'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+GEOMETRY = ("n_beams", "field_of_view", "rotation", "start_angle", "scan_period", "range_min", "range_max")
+
+
+@pytest.mark.parametrize("spec", [
+    LidarSpec(), LidarSpec(n_beams=400, rotation="cw", start_angle=-1.0, scan_period=0.1, phase_offsets=(0.0, 0.03)),
+    lidar_preset("hokuyo_ust10lx", range_sigma=0.004), lidar_preset("rplidar_a2", phase_offsets=(0.0, 0.05)),
+], ids=["default", "cw-400-phased", "hokuyo-270", "a2-half-turn"])
+def test_the_lidar_spec_is_read_back_from_its_laserscans(spec):
+    sim, info = _scan(spec, steps=1)
+    messages = scan_messages(sim.scan, spec, info["time"])
+    derived = lidar_spec_from_scans(messages, LaserScanFrontEnd(spec).extrinsics,
+                                    base=LidarSpec(range_sigma=spec.range_sigma))
+    for key in GEOMETRY:
+        expected, got = getattr(spec, key), getattr(derived, key)
+        assert got == expected if isinstance(expected, str) else got == pytest.approx(expected, abs=1e-6), key
+    assert derived.angle_increment == pytest.approx(spec.angle_increment, rel=1e-6)
+    assert derived.range_sigma == spec.range_sigma  # not in a LaserScan: the base's
+    for mount, expected in zip(derived.mounts, spec.mounts, strict=True):
+        assert (mount.x, mount.y, mount.yaw) == pytest.approx((expected.x, expected.y, expected.yaw), abs=1e-9)
+    np.testing.assert_allclose(derived.unit_phases, spec.unit_phases, atol=1e-9)
+
+
+def test_an_upside_down_unit_is_read_as_one_sweeping_the_other_way():
+    """Beam k of the derived spec (LidarSpec's formula: mu + start + s k dtheta) must point where the
+    merge puts the mirrored unit's k-th return."""
+    upside_down = Extrinsic.from_transform((0.2, -0.1, 0.3), (math.cos(0.35), math.sin(0.35), 0.0, 0.0))  # roll pi, yaw
+    n, step, start = 8, 2 * math.pi / 8, 0.3
+    message = ScanMessage("l", 0, np.float32(start), np.float32(start + 7 * step), np.float32(step), np.float32(0),
+                          np.float32(0), np.float32(0.1), np.float32(5), np.full(n, 1.0, dtype=np.float32))
+    derived = lidar_spec_from_scans([message], [upside_down])
+    assert derived.rotation == "cw" and derived.n_beams == n and derived.full_circle
+    mount = derived.mounts[0]
+    k = np.arange(n)
+    angles = mount.yaw + derived.start_angle - k * derived.angle_increment
+    expected = np.c_[mount.x + np.cos(angles), mount.y + np.sin(angles)]
+    np.testing.assert_allclose(merge_scans([message], [upside_down]).points, expected, atol=1e-6)
+
+
+def test_units_that_differ_are_refused_naming_the_field():
+    spec = LidarSpec()
+    sim, info = _scan(spec, steps=1)
+    first, second = scan_messages(sim.scan, spec, info["time"])
+    coarse = replace(second, ranges=second.ranges[::2], angle_increment=np.float32(2 * second.angle_increment))
+    with pytest.raises(ValueError, match="n_beams"):
+        lidar_spec_from_scans([first, coarse], LaserScanFrontEnd(spec).extrinsics)
+    with pytest.raises(ValueError, match="one extrinsic per scan"):
+        lidar_spec_from_scans([first], [])

@@ -32,7 +32,7 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,11 +48,11 @@ from scipy.spatial.transform import Rotation
 
 from controllers.belief import BeliefStage
 from dock_env.geometry import Pose2D
-from dock_env.localization import CartEstimate, make_localizer
-from dock_env.specs import CartSpec
+from dock_env.localization import CartEstimate, make_localizer, takes_lidar
+from dock_env.specs import CartSpec, LidarSpec
 from experiments.io import manifest, write_json
 from experiments.ros import messages as m
-from experiments.ros.scans import NS, Extrinsic, ScanMessage, merge_scans, yaw_quaternion
+from experiments.ros.scans import NS, Extrinsic, ScanMessage, lidar_spec_from_scans, merge_scans, yaw_quaternion
 
 ESTIMATE_TOPIC, BELIEF_TOPIC = "/replay/estimate", "/replay/belief"
 RESTART_GAP = 1.0  # s
@@ -143,9 +143,12 @@ def _estimate_row(t: float, stamp: float, n: int, estimate: CartEstimate | None,
 class _Replayer:
     """One pass over a bag (see the module docstring), writing the output bag as it goes."""
 
-    def __init__(self, reader: AnyReader, writer: Writer, localizer, scan_topics: list[str], frame: str,
-                 extrinsics: dict[str, Extrinsic], deskew: bool, odom_topic: str, filter: str | None):
-        self.reader, self.writer, self.localizer = reader, writer, localizer
+    def __init__(self, reader: AnyReader, writer: Writer, make: Callable[[LidarSpec | None], Any],
+                 scan_topics: list[str], frame: str, extrinsics: dict[str, Extrinsic], deskew: bool, odom_topic: str,
+                 filter: str | None, lidar: LidarSpec | None):
+        self.reader, self.writer, self.make, self.lidar_base = reader, writer, make, lidar
+        self.localizer: Any = None  # made from the first complete set of scans (`_localizer`)
+        self.lidar: dict[str, Any] = {}  # what the localizer was told of the lidar, for replay.json
         self.scan_topics, self.frame, self.deskew, self.odom_topic = scan_topics, frame, deskew, odom_topic
         self.extrinsics, self.static = dict(extrinsics), StaticTree()
         self.filter = filter
@@ -211,7 +214,10 @@ class _Replayer:
         timed = any(s.time_increment > 0 for s in scans)
         twist = self.twist if self.deskew and timed else None
         self.deskewed += twist is not None
-        merged = merge_scans(scans, [self._extrinsic(s.frame_id) for s in scans], twist)
+        extrinsics = [self._extrinsic(s.frame_id) for s in scans]
+        if self.localizer is None:
+            self.localizer = self._localizer(scans, extrinsics)
+        merged = merge_scans(scans, extrinsics, twist)
         start = time.perf_counter()
         estimate = self.localizer.estimate(merged.points)
         ms = (time.perf_counter() - start) * 1000.0
@@ -222,6 +228,20 @@ class _Replayer:
             self._write(ESTIMATE_TOPIC, t_ns, m.pose_with_covariance(round(merged.stamp * NS), self.frame,
                                                                      estimate.pose, estimate.covariance))
         self.estimates.append(_estimate_row(t_ns / NS, merged.stamp, len(merged.points), estimate, ms))
+
+    def _localizer(self, scans: list[ScanMessage], extrinsics: list[Extrinsic]):
+        """The localizer for these units: told their `LidarSpec` (read from the scans and extrinsics,
+        `lidar_spec_from_scans`; noise from ``lidar``) when its factory takes one, as in the env."""
+        try:
+            spec = lidar_spec_from_scans(scans, extrinsics, self.lidar_base)
+        except ValueError as error:  # units that differ: the localizer keeps its defaults, and says so
+            self.lidar = {"derived": False, "why": str(error)}
+            return self.make(None)
+        self.lidar = {"derived": True, "n_beams": spec.n_beams,
+                      "angle_increment_deg": math.degrees(spec.angle_increment), "scan_period_s": spec.scan_period,
+                      "range_sigma_m": spec.range_sigma, "range_sigma_per_m": spec.range_sigma_per_m,
+                      "mounts": [[m.x, m.y, m.yaw] for m in spec.mounts]}
+        return self.make(spec)
 
     def _odometry(self, odom, t_ns: int) -> None:
         """One odometry message: a belief update over the time since the previous one (the first
@@ -309,11 +329,16 @@ def _install(tmp: Path, out: Path) -> None:
 
 def replay(bag: str | os.PathLike, out: str | os.PathLike, localizer: str = "gr", filter: str | None = None,
            scan_topics: list[str] | None = None, frame: str = "base_link", extrinsics: Sequence[str] = (),
-           deskew: bool = True, odom_topic: str = "/odom", cart: CartSpec | None = None) -> dict:
+           deskew: bool = True, odom_topic: str = "/odom", cart: CartSpec | None = None,
+           lidar: LidarSpec | None = None) -> dict:
     """Replay ``bag`` into ``out`` (see the module docstring); returns the summary written to replay.json
     (there with the git commit and package versions).
 
     ``localizer``: a registered scan localizer; ``extrinsics``: ``FRAME=x,y,yaw`` overrides of /tf_static.
+    A localizer whose factory takes the lidar (GR: `localizers.gr.sensor`) is told the units' `LidarSpec`
+    as read from the first complete set of scans (beams, field of view, sweep, timing, mounts), with
+    the noise, dropout and incidence limit of ``lidar`` (default `LidarSpec()`'s: a LaserScan does
+    not carry them); replay.json's ``lidar`` says what it was told.
     Bad input (an unreadable bag, a missing topic, frame or transform) raises ValueError (or
     FileNotFoundError / FileExistsError) before anything is written to ``out``.
     """
@@ -321,10 +346,12 @@ def replay(bag: str | os.PathLike, out: str | os.PathLike, localizer: str = "gr"
     if not bag.exists():
         raise FileNotFoundError(f"no such bag: {bag}")
     _check_out(out)
-    loc = make_localizer(localizer, cart)
-    if getattr(loc, "uses_truth", False):
+    if getattr(make_localizer(localizer, cart), "uses_truth", False):
         raise ValueError(f"localizer {localizer!r} reads the truth, not scans; replay needs a scan localizer")
     given = dict(parse_extrinsic(text) for text in extrinsics)
+
+    def make(spec: LidarSpec | None):
+        return make_localizer(localizer, cart, spec if spec is not None and takes_lidar(localizer) else None)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
     try:
@@ -345,7 +372,7 @@ def replay(bag: str | os.PathLike, out: str | os.PathLike, localizer: str = "gr"
                 raise ValueError(f"odometry topic {odom_topic!r} is {odom_type}, not {m.ODOMETRY}")
             writer = Writer(tmp / "bag", version=8, storage_plugin=StoragePlugin.MCAP)
             with writer:
-                replayer = _Replayer(reader, writer, loc, topics, frame, given, deskew, odom_topic, filter)
+                replayer = _Replayer(reader, writer, make, topics, frame, given, deskew, odom_topic, filter, lidar)
                 try:
                     replayer.run()
                 except _BAG_ERRORS as error:
@@ -361,7 +388,8 @@ def replay(bag: str | os.PathLike, out: str | os.PathLike, localizer: str = "gr"
         (tmp / "replay.png").write_bytes(_plot(estimates, beliefs, f"{bag.name}: {localizer}"
                                                                    f"{'+' + filter if filter else ''}"))
         summary = {"bag": str(bag), "ros1": is_ros1, "localizer": localizer, "filter": filter, "frame": frame,
-                   "scan_topics": topics, "deskewed_scans": replayer.deskewed, "scans": len(estimates),
+                   "scan_topics": topics, "lidar": replayer.lidar, "deskewed_scans": replayer.deskewed,
+                   "scans": len(estimates),
                    "estimates": int(estimates["valid"].sum()), "beliefs": len(beliefs), "wall_s": wall,
                    "scans_per_s": len(estimates) / wall, "loc_ms_median": float(estimates["loc_ms"].median())}
         write_json(tmp / "replay.json", manifest(**summary))

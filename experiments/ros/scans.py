@@ -27,12 +27,13 @@ into B at its last beam's time (`dock_env.deskew`) and stamped with that time.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from dock_env.deskew import deskew
+from dock_env.geometry import Pose2D, wrap_angle
 from dock_env.lidar import LidarScan
 from dock_env.specs import LidarSpec
 
@@ -175,3 +176,48 @@ class LaserScanFrontEnd:
         merged = merge_scans(scan_messages(scan, self.spec, now, self.offset), self.extrinsics,
                              odometry if deskew else None)
         return merged.points, merged.stamp - self.offset
+
+
+def lidar_spec_from_scans(scans: list[ScanMessage], extrinsics: list[Extrinsic], base: LidarSpec | None = None
+                          ) -> LidarSpec:
+    """The `LidarSpec` whose `scan_messages` these are: one scan per unit with its extrinsic T_B_L.
+
+    The inverse of `scan_messages` for what a LaserScan carries: n_beams = len(ranges); a full
+    circle when n |angle_increment| is 2 pi to within half a step (float32 fields), else
+    field_of_view = (n - 1) |angle_increment|; rotation "ccw" for a positive increment;
+    start_angle = angle_min; scan_period = scan_time when time_increment > 0 (n time_increment if a
+    driver leaves scan_time 0; a time_increment of 0 means instantaneous scans: 0);
+    phase_offsets = stamp_j - min stamp (so the earliest unit is at phase 0); range_min / range_max;
+    mounts (x, y, yaw) from T_B_L. A unit mounted upside down (det R = -1, R = Rot(mu) diag(1, -1))
+    sees beam a at mu - a: it is a unit at yaw mu sweeping the other way from -angle_min. What a
+    LaserScan does not carry (range noise, dropout, incidence limit, sensor effects) is ``base``'s
+    (default `LidarSpec()`). ValueError when the units differ in any beam field (a LidarSpec
+    describes identical units), naming the field.
+    """
+    if not scans or len(scans) != len(extrinsics):
+        raise ValueError(f"need one extrinsic per scan and at least one scan, got {len(scans)} scans and "
+                         f"{len(extrinsics)} extrinsics")
+    units, mounts = [], []
+    for scan, ext in zip(scans, extrinsics, strict=True):
+        n, step = len(scan.ranges), float(scan.angle_increment)
+        mirrored = float(np.linalg.det(ext.rotation)) < 0
+        full = abs(n * abs(step) - 2 * math.pi) < 0.5 * abs(step)
+        ccw = (step > 0) != mirrored
+        units.append({"n_beams": n, "field_of_view": 2 * math.pi if full else (n - 1) * abs(step),
+                      "rotation": "ccw" if ccw else "cw",
+                      "start_angle": wrap_angle(-float(scan.angle_min) if mirrored else float(scan.angle_min)),
+                      "scan_period": (float(scan.scan_time) or n * float(scan.time_increment))
+                      if scan.time_increment > 0 else 0.0,
+                      "range_min": float(scan.range_min), "range_max": float(scan.range_max)})
+        yaw = math.atan2(ext.rotation[1, 0], ext.rotation[0, 0])
+        mounts.append(Pose2D(float(ext.translation[0]), float(ext.translation[1]), yaw))
+    for key in units[0]:
+        values = [u[key] for u in units]
+        same = len(set(values)) == 1 if key == "rotation" else np.allclose(values, values[0], rtol=1e-5, atol=1e-6)
+        if not same:
+            raise ValueError(f"the lidar units differ in {key} ({values}): a LidarSpec describes identical units")
+    fields = units[0]
+    period = fields["scan_period"]
+    stamps = np.array([scan.stamp_ns for scan in scans], dtype=float) / NS
+    phases = tuple(float(p) % period for p in stamps - stamps.min()) if period > 0 else ()
+    return replace(base or LidarSpec(), **fields, mounts=tuple(mounts), phase_offsets=phases)
