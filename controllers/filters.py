@@ -111,6 +111,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -550,6 +551,8 @@ class PoseUKF(PoseFilter):
 
 class _OdometryGainState:
     """The scale filters' model (module docstring): state (x, y, yaw, s), s the odometry gain."""
+
+    _kf: Any  # the filter it is mixed into holds the filterpy filter (None before the first measurement)
 
     dim_x = 4
     state_transition = staticmethod(scaled_motion_model)

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from matplotlib import colormaps
+from matplotlib.cm import ScalarMappable
 from matplotlib.colors import LogNorm, Normalize
 
 from dock_env.realism import PROFILES, realism_kwargs
@@ -140,7 +141,6 @@ def _heat(ax, grid: np.ndarray, labels: np.ndarray, names: list[str], ctrls: lis
     ax.set_xticks(np.arange(len(ctrls)), [c.replace("pid+", "+") for c in ctrls], fontsize=7)
     ax.set_yticks(np.arange(len(names)), names, fontsize=7)
     ax.tick_params(length=0)
-    return image
 
 
 def _localizers(table: pd.DataFrame) -> list[str]:
@@ -156,14 +156,13 @@ def plot_realism_success(table: pd.DataFrame, out_path: str | os.PathLike[str]) 
     locs = _localizers(table)
     fig = new_figure(PAGE_WIDTH_IN, 4.6)
     axes = fig.subplots(1, len(locs), squeeze=False)[0]
-    image = None
     for ax, loc in zip(axes, locs, strict=True):
         grid, names, ctrls = _grid(table, loc, "success_pct")
         docked, n = _grid(table, loc, "docked")[0], _grid(table, loc, "n")[0]
         labels = np.vectorize(lambda k, m: "" if not np.isfinite(m) else f"{k:.0f}/{m:.0f}")(docked, n)
-        image = _heat(ax, grid, labels, names, ctrls, Normalize(0, 100), "RdYlGn")
+        _heat(ax, grid, labels, names, ctrls, Normalize(0, 100), "RdYlGn")
         ax.set_title(f"{loc}: success [%], docked/trials", fontsize=9)
-    fig.colorbar(image, ax=list(axes), shrink=0.8, label="success [%]")
+    fig.colorbar(ScalarMappable(Normalize(0, 100), "RdYlGn"), ax=list(axes), shrink=0.8, label="success [%]")
     return save_figure(fig, out_path)
 
 
@@ -178,13 +177,13 @@ def plot_realism_errors(table: pd.DataFrame, out_path: str | os.PathLike[str]) -
     for row, (column, label, unit) in enumerate(ERRORS):
         tol = _TOLERANCE[column]
         norm = LogNorm(tol / 300, tol)
-        image = None
         for ax, loc in zip(axes[row], locs, strict=True):
             grid, names, ctrls = _grid(table, loc, column)
             labels = np.vectorize(lambda v: "-" if not np.isfinite(v) else f"{v:.2g}" if v < 10 else f"{v:.0f}")(grid)
-            image = _heat(ax, grid, labels, names, ctrls, norm, "viridis", tol / 300)
+            _heat(ax, grid, labels, names, ctrls, norm, "viridis", tol / 300)
             ax.set_title(f"{loc}: {label} [{unit}]", fontsize=9)
-        fig.colorbar(image, ax=list(axes[row]), shrink=0.8, label=f"{unit} (tolerance {tol:g})")
+        fig.colorbar(ScalarMappable(norm, "viridis"), ax=list(axes[row]), shrink=0.8,
+                     label=f"{unit} (tolerance {tol:g})")
     return save_figure(fig, out_path)
 
 

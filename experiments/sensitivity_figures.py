@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.cm import ScalarMappable
 from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.lines import Line2D
 
@@ -197,7 +198,6 @@ def plot_grid(table: pd.DataFrame, settings: Sequence[Setting], out_path: str | 
     methods = list(dict.fromkeys(table["method"]))
     fig = new_figure(PAGE_WIDTH_IN, 4.6)
     panels = fig.subplots(2, math.ceil(len(methods) / 2), squeeze=False).ravel()
-    image = None
     for ax, method in zip(panels, methods, strict=False):
         rows = table[table["method"] == method].set_index("setting")
         grid = np.full((len(va), len(vb)), np.nan)
@@ -207,7 +207,7 @@ def plot_grid(table: pd.DataFrame, settings: Sequence[Setting], out_path: str | 
                 i, j = va.index(s.value(a)), vb.index(s.value(b))
                 grid[i, j] = rows.loc[s.name, "success_pct"]
                 labels[i, j] = f"{rows.loc[s.name, 'docked']}/{rows.loc[s.name, 'n']}"
-        image = ax.imshow(np.ma.masked_invalid(grid), cmap="RdYlGn", norm=Normalize(0, 100), aspect="auto",
+        ax.imshow(np.ma.masked_invalid(grid), cmap="RdYlGn", norm=Normalize(0, 100), aspect="auto",
                           origin="lower")
         for (i, j), text in np.ndenumerate(labels):
             ax.text(j, i, text, ha="center", va="center", fontsize=7)
@@ -218,7 +218,7 @@ def plot_grid(table: pd.DataFrame, settings: Sequence[Setting], out_path: str | 
         ax.set_title(method, fontsize=8)
     for ax in panels[len(methods):]:
         ax.set_visible(False)
-    fig.colorbar(image, ax=list(panels), shrink=0.8, label="success [%]")
+    fig.colorbar(ScalarMappable(Normalize(0, 100), "RdYlGn"), ax=list(panels), shrink=0.8, label="success [%]")
     return save_figure(fig, out_path)
 
 

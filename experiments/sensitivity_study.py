@@ -174,11 +174,12 @@ def run_sensitivity(out: str | os.PathLike[str], reps: int = 3, jobs: int = 1, b
     chosen = [check_axis(a).name for a in axes] or list(AXES)
     grid = all(a in chosen for a in GRID_AXES)
     settings = study_settings(chosen, quick=quick, grid=grid)
+    methods = list(dict.fromkeys([*LOCALIZERS, *localizers]))
     config = {"reps": reps, "base_seed": base_seed, "quick": quick, "axes": chosen, "grid": grid,
               "grid_values": {k: list(v) for k, v in (QUICK_GRID_VALUES if quick else GRID_VALUES).items()},
-              "localizers": list(dict.fromkeys([*LOCALIZERS, *localizers])), "controllers": list(CONTROLLERS)}
-    specs = setting_trials(settings, reps, base_seed, quick, localizers=config["localizers"])
-    _, timing = run_recorded(specs, out, jobs, name="sensitivity",
+              "localizers": methods, "controllers": list(CONTROLLERS)}
+    specs = setting_trials(settings, reps, base_seed, quick, localizers=methods)
+    _, timing = run_recorded(specs, Path(out), jobs, name="sensitivity",
                              config=config, progress=progress, backend=backend, address=address)
     table = write_sensitivity(out, settings, timing)
     report.write_report(out)

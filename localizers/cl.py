@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import sklearn
@@ -184,7 +185,7 @@ class CLLocalizer:
 
     def _estimate_with_prior(self, pts: np.ndarray, labels: np.ndarray, prior: PosePrior) -> CartEstimate | None:
         gate = float(chi2.ppf(self.params.gate_probability, 3))
-        candidates = []
+        candidates: list[tuple[CartEstimate, dict[str, Any]]] = []
         for pair in cluster_pairs(pts, labels, self.params.min_cluster_size):
             est = self._estimate_pair(pts, labels, pair)
             if est is not None:

@@ -9,8 +9,8 @@ import pytest
 
 import dock_env
 from dock_env import LidarSpec
-from dock_env.lidar_presets import lidar_preset
 from dock_env.deskew import deskew
+from dock_env.lidar_presets import lidar_preset
 from experiments.ros.scans import (
     Extrinsic,
     LaserScanFrontEnd,

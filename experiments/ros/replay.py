@@ -140,6 +140,9 @@ def _estimate_row(t: float, stamp: float, n: int, estimate: CartEstimate | None,
             "yaw_rad": yaw, "loc_ms": ms}
 
 
+_OdometryStep = tuple[int, int, float, float, CartEstimate | None]  # stamp, bag time (ns), v, omega, estimate
+
+
 class _Replayer:
     """One pass over a bag (see the module docstring), writing the output bag as it goes."""
 
@@ -159,7 +162,7 @@ class _Replayer:
         self.newest: dict[str, ScanMessage] = {}
         self.pending: CartEstimate | None = None
         self.last_odom: int | None = None
-        self.first: tuple[Any, ...] | None = None  # the first odometry step of a belief, waiting for its dt
+        self.first: _OdometryStep | None = None  # the first odometry step of a belief, waiting for its dt
         self.estimates: list[dict] = []
         self.beliefs: list[dict] = []
         self.out_connections: dict = {}
