@@ -546,8 +546,8 @@ class CartDockEnv(gym.Env):
         if self.reward_v2:
             terms["failure"] = -spec.failure_penalty * (failure or context["timeout"])
             terms["smoothness"] = -spec.smoothness_penalty * context["action_change"]
-            quality = float(accuracy(in_target.x, in_target.y, in_target.yaw, self.episode_task))
-            terms["accuracy"] = spec.accuracy_bonus * quality * success
+            quality = float(accuracy(in_target.x, in_target.y, in_target.yaw, self.episode_task)) if success else 0.0
+            terms["accuracy"] = spec.accuracy_bonus * quality
         return terms
 
     # ------------------------------------------------------------------- info
