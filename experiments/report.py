@@ -615,12 +615,18 @@ def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
     not valid JSON.
     """
     results = Path(results_dir)
-    sensitivity = (results / SENSITIVITY_JSON).is_file()  # its trials mix settings: no pooled statistics
-    summaries = [] if sensitivity else _summaries(results)
+    sensitivity = (results / SENSITIVITY_JSON).is_file()
+    robustness = (results / "robustness.json").is_file()
+    mixed = sensitivity or robustness  # trials of many settings or families: no pooled method x scenario statistics
+    summaries = [] if mixed else _summaries(results)
     title = f"CartDock results: {results.name or results.resolve().name}"
     doc = _Doc()
-    doc.p("Reproduction of the docking study of Chinchilla et al. (RA-L 2025, sec. V): GR vs CL in the "
-          "SC, SW, DC and TW scenarios. Errors are the robot's signed pose in the stop frame S when it stops.")
+    if robustness:
+        doc.p("Docking beyond the protocol of Chinchilla et al. (RA-L 2025, sec. V), family by family. Errors are "
+              "the robot's signed pose in the stop frame S when it stops.")
+    else:
+        doc.p("Reproduction of the docking study of Chinchilla et al. (RA-L 2025, sec. V): GR vs CL in the "
+              "SC, SW, DC and TW scenarios. Errors are the robot's signed pose in the stop frame S when it stops.")
     _envelope(doc, results)
     _robustness(doc, results)
     if sensitivity:
@@ -628,7 +634,7 @@ def build_report(results_dir: str | os.PathLike[str]) -> tuple[str, str]:
     realism = (results / REALISM_CSV).is_file()
     shown = [_realism(doc, results)] if realism else []
     shown += [_condition(doc, results, cond, summary, figures=not realism) for cond, summary in summaries]
-    shown += [results / "figures"] if sensitivity else []
+    shown += [results / "figures"] if mixed else []
     others = [d for d in sorted(results.glob("figures*"), key=lambda d: (d.name != "figures", d.name))
               if d.is_dir() and d not in shown]
     for d in others:

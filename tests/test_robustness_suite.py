@@ -178,7 +178,10 @@ def test_a_small_suite_runs_end_to_end_resumes_and_refuses_other_settings(tmp_pa
     summary = json.loads((out / "robustness.json").read_text())
     assert summary["cells"]["gr/pid"]["all"]["n"] == 2 * robustness.QUICK_N
     assert summary["prior"] is True
-    assert "Robustness suite" in (out / "report.html").read_text()
+    report = (out / "report.html").read_text()
+    assert "Robustness suite" in report
+    assert "Assumption checks of the ANOVA" not in report  # the families mix settings: no pooled method x
+    assert "Results" not in report  # scenario statistics
     capsys.readouterr()
     assert main(args) == 0
     assert "ran 0 of 8 trials" in capsys.readouterr().out
