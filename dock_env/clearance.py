@@ -61,14 +61,18 @@ def box_gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.hypot(gap[0], gap[1]))
 
 
-def convex_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+def convex_overlap(a: np.ndarray, b: np.ndarray, depth: float = 0.0) -> bool:
     """True if the convex polygons ``a`` and ``b`` overlap or touch (separating axis theorem; disjoint
-    bounding boxes settle it first)."""
+    bounding boxes settle it first); with ``depth`` > 0, only if they overlap by more than ``depth``
+    (m) along every edge normal of either, so that solids that touch or graze do not count."""
     if box_gap(a, b) > 0.0:
         return False
-    axes = np.concatenate([_normals(a), _normals(b)]).T  # (2, Ka + Kb)
+    axes = np.concatenate([_normals(a), _normals(b)])
+    length = np.linalg.norm(axes, axis=1)
+    axes = (axes[length > 0] / length[length > 0, None]).T  # (2, K) unit normals (a repeated vertex has none)
     pa, pb = a @ axes, b @ axes
-    return bool(np.all((pa.max(axis=0) >= pb.min(axis=0)) & (pb.max(axis=0) >= pa.min(axis=0))))
+    overlap = np.minimum(pa.max(axis=0) - pb.min(axis=0), pb.max(axis=0) - pa.min(axis=0))
+    return bool(np.all(overlap > depth) if depth > 0 else np.all(overlap >= 0.0))
 
 
 def _vertex_edge_distance(points: np.ndarray, polygon: np.ndarray) -> float:

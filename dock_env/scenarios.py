@@ -43,8 +43,10 @@ The scenario's walls keep their sides (SW: ``side``; DC: the side opposite ``sid
 the back) and stand ``wall_gap`` beyond the neighbours on their side. A neighbour or object that
 overlaps the target's envelope (`envelope`: mouth to back, ``half_width`` either side of the rails'
 centre line), or any solid that overlaps the robot's start footprint, raises ValueError naming
-the entry, and so does a person whose leg stands on the start footprint at time 0. `random`
-takes ``objects`` and ``people`` only (it draws its own gaps, side and neighbours).
+the entry, and so does a person whose leg stands on the start footprint at time 0, and two placed
+neighbours or objects, or one and a wall, that overlap by more than 1 mm (touching is allowed).
+`random` takes ``objects`` and ``people`` only (it draws its own gaps, side and neighbours); there
+the user's objects are checked against each other, not against its own clutter.
 With the defaults SC, SW, DC and TW are the paper's scenes, exactly.
 
 The robot starts ``start_distance`` (paper: 1.36 m) in front of the mouth, at lateral offset y and
@@ -240,6 +242,21 @@ def _check_placement(solids: list[Solid], placed: list[Solid], cart: CartSpec, s
                              f"move it or change start_distance / start_offset")
 
 
+PLACEMENT_DEPTH = 0.001  # m: solids the user places may touch each other and the scene, not overlap by more
+
+
+def _check_overlaps(placed: list[Solid], others: list[Solid]) -> None:
+    """ValueError if a ``placed`` solid (a neighbour or object) overlaps, by more than PLACEMENT_DEPTH, a
+    solid of another owner among ``placed`` and ``others``: two things cannot stand in one place."""
+    for k, solid in enumerate(placed):
+        for other in placed[k + 1:] + others:
+            if other.owner != solid.owner and any(convex_overlap(a, b, PLACEMENT_DEPTH)
+                                                  for a in solid.parts for b in other.parts):
+                what = _key_of(other.owner) if other in placed else f"the scenario's {other.owner}"
+                raise ValueError(f"scenario_params: {solid.owner} ({_key_of(solid.owner)}) overlaps {other.owner} "
+                                 f"({what}); move one of them")
+
+
 def _check_people(people, start_footprint: np.ndarray) -> None:
     """ValueError if a leg stands within its radius of the robot's start footprint at time 0."""
     for k, person in enumerate(people):
@@ -356,6 +373,7 @@ def build_scene(name: str, cart: CartSpec, rng: np.random.Generator, start_dista
     solids, placed = solids + objects, placed + objects
     params["start_offset"] = offset
     _check_placement(solids, placed, cart, footprint(robot, start))
+    _check_overlaps(placed, [] if name == "random" else [s for s in solids if s not in placed])
     _check_people(composition.people, footprint(robot, start))
     return Scene(name, cart, tuple(solids), start, params, composition.people)
 

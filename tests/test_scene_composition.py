@@ -117,6 +117,26 @@ def test_overlaps_with_the_target_or_the_start_are_refused(params, key):
 
 
 @pytest.mark.parametrize("params, key", [
+    ({"objects": [{"kind": "tote", "pose": (-0.5, -0.55, 0.0), "size": (0.3, 0.3)}]},  # SW's wall: y <= -0.46
+     r"object0 \(objects\[0\]\) overlaps wall \(the scenario's wall\)"),
+    ({"objects": [{"kind": "tote", "pose": (-1.0, -0.312, 0.0), "size": (0.3, 0.3)}]}, "overlaps wall"),  # by 2 mm
+    ({"objects": [{"kind": "tote", "pose": (-1.0, 1.2, 0.0), "size": (0.4, 0.4)},
+                  {"kind": "tote", "pose": (-1.0, 1.5, 0.0), "size": (0.4, 0.4)}]}, r"objects\[0\].*objects\[1\]"),
+    ({"neighbours": [{"side": "left", "gap": 0.05}, {"side": "left", "gap": 0.05, "offset": (0.0, -0.3, 0.0)}]},
+     r"cart2 \(neighbours\[0\]\) overlaps cart3 \(neighbours\[1\]\)"),
+])
+def test_placed_solids_that_overlap_each_other_or_a_wall_are_refused(params, key):
+    with pytest.raises(ValueError, match=key):
+        _scene("SW", **params)
+
+
+def test_placed_solids_may_touch_a_wall():
+    """A tote whose face lies on SW's wall (inner face y = -0.46 m): touching, not overlapping."""
+    scene = _scene("SW", objects=[{"kind": "tote", "pose": (-1.0, -0.31, 0.0), "size": (0.3, 0.3)}])
+    assert _owned(scene, "object0")[:, 1].min() == pytest.approx(_owned(scene, "wall")[:, 1].max())
+
+
+@pytest.mark.parametrize("params, key", [
     ({"wall_gap": -0.1}, "wall_gap"), ({"cart_gap": float("nan")}, "cart_gap"), ({"gap": 0}, "gap"),
     ({"side": "up"}, "side"), ({"neighbours": "left"}, "neighbours"), ({"neighbours": ["up"]}, r"neighbours\[0\]"),
     ({"neighbours": [{"gap": 0.1}]}, r"neighbours\[0\].side"),
