@@ -93,6 +93,7 @@ from dock_env.specs import CartSpec
 _MAD_TO_SIGMA = 1.4826
 _SIGMA_FLOOR = 1e-4  # m: no evidence is ever taken as exact
 _END_GAPS = 4  # gaps at a rail's far end whose median is the spacing there
+_CORNER_GAPS = 4  # gaps along a rail's inner-face line behind a leg face whose median is the spacing there
 _SIDES = (1, -1)
 
 # Every step is a compiled kernel over the few hundred points near the cart (as numpy calls, their
@@ -229,6 +230,25 @@ def _densest(ordered, window):
 
 
 @_jit
+def _joined_to_rail(q, u_leg, v_leg, half, band):
+    """Per leg point, whether its side's rail continues from its u (step 3): along the line
+    v = s w/2 (points within ``band`` of it), the first point at u' >= u - band lies within
+    band + g of u, g the median of the next ``_CORNER_GAPS`` gaps along the line; False with
+    fewer than 2 points on the line from there."""
+    joined = np.zeros(len(u_leg), dtype=np.bool_)
+    for side in _SIDES:
+        line = np.sort(q[np.abs(q[:, 1] - side * half) <= band, 0])
+        for k in range(len(u_leg)):
+            if v_leg[k] * side <= 0:
+                continue
+            start = np.searchsorted(line, u_leg[k] - band)
+            run = line[start:start + _CORNER_GAPS + 1]
+            if len(run) >= 2:
+                joined[k] = run[0] - u_leg[k] <= band + np.median(run[1:] - run[:-1])
+    return joined
+
+
+@_jit
 def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
     """(found, u_mouth, variance, mean v, left used, right used) from the legs' front faces (step 3)."""
     u, v = q[:, 0], q[:, 1]
@@ -236,6 +256,8 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
     leg = ((u >= -half_l - search) & (u <= half_l - search)
            & (outward >= half + band) & (outward <= half + leg_length))
     u_leg, v_leg = u[leg], v[leg]
+    joined = _joined_to_rail(q, u_leg, v_leg, half, band)
+    u_leg, v_leg = u_leg[joined], v_leg[joined]
     if len(u_leg) < min_points:
         return False, 0.0, 0.0, 0.0, False, False
     in_window = np.abs(u_leg - _densest(np.sort(u_leg), window)) <= window
