@@ -30,11 +30,33 @@ v to the left; w = rail_gap, t = leg_length, l = rail_length; side s = +1 left, 
    the band kept off w/2 keeps out the rail's inner face, and the search stops at the tips
    (w/2 + t), so that a wall or a cart a hand's width beyond them, which runs along u right
    beside the lidars, densely sampled, is not taken for the densest window.
+   A leg point counts only where its rail continues from it. A leg's front face meets its rail
+   at the corner (u_m, s w/2): the face's inner end and, behind it, the rail's inner face lie
+   within ``band`` of the line v = s w/2, and nothing beside the corridor can hide that line
+   from lidars between the rails (a ray from |v| < w/2 to |v| = w/2 stays inside the strip).
+   A tote or a foot standing 0.25 m or more beside the axis near the mouth shows faces in the
+   leg band too (the one facing the robot, and the one facing the cart once the lidars are
+   past it) but has no point on that line, so walking along the line from such a face the
+   first point is the true corner, d farther on. So a leg point at u is kept when the first
+   line point at u' >= u - mouth_window lies within mouth_window + g of u, g the median of the
+   next ``_CORNER_GAPS`` gaps along the line. The rail's first sample behind its corner lies
+   uniformly in [0, s) behind it, s the spacing there, and the spacing along a rail seen from
+   before its mouth only grows with range (grazing rays), so g >= s; mouth_window holds the
+   range noise and what a rotating scan's sweep moves one face against another (0.3 m/s over
+   0.1 s: 3 cm), the same tolerance that puts both legs' faces in one window. A face more than
+   mouth_window + g before its rail's start is dropped; one nearer moves the mouth by less.
+   Neither the face's direction nor its extent across v tells an occluder from a leg: a tote
+   turned by 0 deg has a leg's direction, and one 0.25 m from the axis fills the leg band from
+   there to the tip as the leg's outer part does. Something standing inside the corridor that
+   hides a rail's near end also drops that rail's leg: the mouth then comes from the other leg
+   (with k below) or from the far ends (step 4), less precisely but from the cart.
    Both faces lie at the same u, so the mouth is the densest window of width 2 mouth_window
-   among those points (ties: nearest the robot); each leg with at least ``min_leg_points``
+   among the kept points (ties: nearest the robot); each leg with at least ``min_leg_points``
    points in it gives its median u, and u_mouth is the mean over the legs. A sample median of
    n points with scale sigma (1.4826 MAD) has variance (pi / 2) sigma^2 / n (its asymptotic
-   efficiency against the mean is 2 / pi), so var = mean_legs((pi / 2) sigma^2 / n) / n_legs.
+   efficiency against the mean is 2 / pi), so var = mean_legs((pi / 2) sigma^2 / n) / n_legs,
+   each leg's term inflated as below (a leg seen from near its own plane, or half hidden,
+   gives 3-10 points).
    The rails are then refitted without the points at the mouth corner (u < u_mouth + band), and
    the mouth is read again in the refitted frame.
 4. Far ends, when no leg is visible (the robot is already entering): each rail's points are split
@@ -47,11 +69,11 @@ v to the left; w = rail_gap, t = leg_length, l = rail_length; side s = +1 left, 
    Two sides that agree (within 3 sigma) are averaged with inverse-variance weights; otherwise
    one rail is cut short and the farther end is used (the paper's primary frame).
 
-The rail fit's variances and a rail end's noise term are read off a few residuals, so they are
-multiplied by nu / (nu - 2): an error standardised by an estimated scale is Student-t with nu
+The rail fit's variances, a leg's and a rail end's noise terms are read off a few residuals, so they
+are multiplied by nu / (nu - 2): an error standardised by an estimated scale is Student-t with nu
 degrees of freedom, whose variance that is, and with a few points the estimated scale is often
-far too small. nu is n - 1 - n_sides for the rail fit and the number of second differences for
-a rail end. (The legs' scales come from tens of points each and are used as they are.)
+far too small. nu is n - 1 - n_sides for the rail fit, n - 1 for a leg's n points and the number
+of second differences for a rail end.
 
 Covariance of the pin (x, y, yaw) in frame R. In rail axes, with independent errors eps of the
 along measurement (step 3 or 4, variance var_u), e_v of the midline at u_mid (var_v) and delta of
@@ -230,10 +252,10 @@ def _densest(ordered, window):
 
 
 @_jit
-def _joined_to_rail(q, u_leg, v_leg, half, band):
+def _joined_to_rail(q, u_leg, v_leg, half, band, window):
     """Per leg point, whether its side's rail continues from its u (step 3): along the line
-    v = s w/2 (points within ``band`` of it), the first point at u' >= u - band lies within
-    band + g of u, g the median of the next ``_CORNER_GAPS`` gaps along the line; False with
+    v = s w/2 (points within ``band`` of it), the first point at u' >= u - window lies within
+    window + g of u, g the median of the next ``_CORNER_GAPS`` gaps along the line; False with
     fewer than 2 points on the line from there."""
     joined = np.zeros(len(u_leg), dtype=np.bool_)
     for side in _SIDES:
@@ -241,10 +263,10 @@ def _joined_to_rail(q, u_leg, v_leg, half, band):
         for k in range(len(u_leg)):
             if v_leg[k] * side <= 0:
                 continue
-            start = np.searchsorted(line, u_leg[k] - band)
+            start = np.searchsorted(line, u_leg[k] - window)
             run = line[start:start + _CORNER_GAPS + 1]
             if len(run) >= 2:
-                joined[k] = run[0] - u_leg[k] <= band + np.median(run[1:] - run[:-1])
+                joined[k] = run[0] - u_leg[k] <= window + np.median(run[1:] - run[:-1])
     return joined
 
 
@@ -256,7 +278,7 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
     leg = ((u >= -half_l - search) & (u <= half_l - search)
            & (outward >= half + band) & (outward <= half + leg_length))
     u_leg, v_leg = u[leg], v[leg]
-    joined = _joined_to_rail(q, u_leg, v_leg, half, band)
+    joined = _joined_to_rail(q, u_leg, v_leg, half, band, window)
     u_leg, v_leg = u_leg[joined], v_leg[joined]
     if len(u_leg) < min_points:
         return False, 0.0, 0.0, 0.0, False, False
@@ -271,7 +293,7 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
             median = np.median(sel)
             sigma = max(_MAD_TO_SIGMA * np.median(np.abs(sel - median)), _SIGMA_FLOOR)
             total += median
-            var += math.pi / 2 * sigma**2 / len(sel)
+            var += math.pi / 2 * sigma**2 / len(sel) * _t_factor(len(sel) - 1.0)
             lever += np.mean(v_leg[on_leg])
             used += 1
             flags[k] = True
