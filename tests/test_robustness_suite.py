@@ -194,9 +194,6 @@ def test_the_quick_suite_runs_end_to_end(tmp_path):
                for m in robustness.METHODS)
 
 
-# GR still misplaces the mouth in some occlusion trials (s5: a tote's face beside the mouth read as
-# a leg face, 156 mm short); strict, so that the fix turns this into a pass that must be marked
-OCCLUSION_OPEN = pytest.mark.xfail(strict=True, reason="GR reads an occluder beside the mouth as a leg face")
 REGRESSION_FAMILIES = ("decoy_range", "occlusion", "worn_drive")
 
 
@@ -208,7 +205,7 @@ def test_gr_pid_docks_in_the_hard_families(family, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("family", ["decoy_range", pytest.param("occlusion", marks=OCCLUSION_OPEN), "worn_drive"])
+@pytest.mark.parametrize("family", REGRESSION_FAMILIES)
 def test_gr_pid_docks_in_every_trial_of_the_hard_families(family, tmp_path):
     specs = _trials(family, robustness.DEFAULT_N, ("gr/pid", "gr/pid+ekf"))
     trials = run_trials(specs, tmp_path, jobs=2, progress=False)
