@@ -44,8 +44,8 @@ to approach the cart and then hover without ever stopping. Small commands stay a
 map is continuous and onto [-1, 1] outside the dead zone.
 
 Residual policies (``residual = (b_v, b_omega)`` in the policy JSON, `ResidualAction`): the command
-is PID's (`controllers.pid`, default gains, bound to the same env, with its own belief stage) plus a
-bounded learned correction,
+is PID's (`controllers.pid` with the JSON's ``residual_base`` parameters, default PID's if it records
+none, bound to the same env, with its own belief stage) plus a bounded learned correction,
 
     a = clip(a_pid + b * a', -1, 1),   b = (b_v, b_omega) in action units,
 
@@ -66,8 +66,9 @@ from gymnasium import spaces
 
 from controllers import belief, policy_io
 from controllers.base import BatchedController, EnvBinding
-from controllers.pid import PIDDockingController
+from controllers.pid import PIDDockingController, PIDParams
 from dock_env.env import DESIRED_GOAL, CartDockEnv
+from dock_env.validation import build
 
 FEATURE_NAMES = ("has_belief", "fresh", "x_s", "y_s", "cos_yaw_s", "sin_yaw_s", "odom_v", "odom_omega",
                  "estimate_age", "last_v", "last_omega")
@@ -134,17 +135,21 @@ class EstimateFeatures:
 class ResidualAction:
     """a = clip(a_pid + b a', -1, 1), PID's own command where it holds (stop latched, lost, no belief).
 
-    Holds one `PIDDockingController` (a slot per batch row, as every controller); ``base(obs,
-    episode_start)`` must see every observation once, in order, before ``combine``."""
+    Holds one `PIDDockingController` with ``base`` (`PIDParams`, default PID's; a slot per batch
+    row, as every controller); ``base(obs, episode_start)`` must see every observation once, in
+    order, before ``combine``. A bound of 0 on one axis leaves that command to PID alone (b_omega =
+    0: PID steers, the policy sets the speed)."""
 
     HOLD_PHASES = ("stop", "lost", "done")
 
-    def __init__(self, bound):
+    def __init__(self, bound, base: PIDParams | None = None):
         bound = np.asarray(bound, dtype=np.float64).reshape(-1)
-        if bound.shape != (2,) or not np.all(np.isfinite(bound)) or np.any(bound <= 0) or np.any(bound > 2):
-            raise ValueError(f"residual bound must be two numbers in (0, 2] (b_v, b_omega), got {bound.tolist()}")
+        if (bound.shape != (2,) or not np.all(np.isfinite(bound)) or np.any(bound < 0) or np.any(bound > 2)
+                or not np.any(bound > 0)):
+            raise ValueError(f"residual bound must be two numbers in [0, 2], not both 0 (b_v, b_omega), "
+                             f"got {bound.tolist()}")
         self.bound = bound
-        self.pid = PIDDockingController()
+        self.pid = PIDDockingController(params=base)
         self._base = np.zeros((0, 2))
 
     def bind(self, env_or_binding) -> None:
@@ -179,14 +184,14 @@ class PolicyAdapterWrapper(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, deadzone: float = DEFAULT_DEADZONE, filter: str | None = None,
-                 residual=None):
+                 residual=None, residual_base: PIDParams | None = None):
         super().__init__(env)
         self.mode = cast(CartDockEnv, env.unwrapped).observation_mode
         self.deadzone = float(deadzone)
         self._features = EstimateFeatures(EnvBinding.of(env), filter)
         if residual is not None and self.mode != "estimate":
             raise ValueError("a residual policy needs observation='estimate' (PID reads the estimate vector)")
-        self.residual = None if residual is None else ResidualAction(residual)
+        self.residual = None if residual is None else ResidualAction(residual, residual_base)
         if self.residual is not None:
             self.residual.bind(env)
         if self.mode == "estimate":
@@ -246,8 +251,9 @@ class LearnedController(BatchedController):
         self.config = policy_io.read_config(zip_path, algo)
         filter = filter or self.config.get("belief")  # None: the belief it was trained on (raw if none recorded)
         self.algo, self.path, self.filter_name, self._filter_params = algo, zip_path, filter, filter_params
-        residual = self.config.get("residual")
-        self.residual = ResidualAction(residual) if residual else None
+        residual, base = self.config.get("residual"), self.config.get("residual_base")
+        self.residual = ResidualAction(residual, build(PIDParams, base, "PIDParams (residual_base)") if base
+                                       else None) if residual else None
         belief.BeliefStage(filter, AGE_CAP, **filter_params)  # validate the filter now
         self.observation_mode = self.config.get("observation", "estimate")
         self.deadzone = float(self.config.get("deadzone", DEFAULT_DEADZONE))

@@ -198,12 +198,12 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _learned(args: argparse.Namespace) -> int:
-    from experiments.learned import TRIAL_SETS, run_learned
+    from experiments.learned import DEFAULT_SETS, run_learned
 
     _start_study(args)
-    run_learned(args.out, algo=args.algo, path=args.policy, localizers=args.localizer or ["oracle", "gr"],
+    run_learned(args.out, algo=args.algo, policies=args.policy, localizers=args.localizer or ["oracle", "gr"],
                 reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick, progress=not args.no_progress,
-                sets=args.set or list(TRIAL_SETS))
+                sets=args.set or list(DEFAULT_SETS), families=args.families)
     print((Path(args.out) / "learned.md").read_text())
     print(_study_closing(args))
     return 0
@@ -413,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.set_defaults(func=_sweep)
 
     from experiments.robustness_cli import add_parser as add_robustness
+    from experiments.robustness_cli import comma_names
     from experiments.training import add_train_arguments
 
     add_robustness(sub).set_defaults(func=_robustness)
@@ -421,14 +422,19 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_arguments(train)
     train.set_defaults(func=_train)
 
-    learned = sub.add_parser("learned", help="a learned policy vs PID (raw, EKF) on the paper and the harder set")
+    learned = sub.add_parser("learned", help="learned policies (estimate or scan) vs PID (raw, EKF) on the "
+                                                   "paper, hard, worn and robustness sets")
     _add_study_arguments(learned, "results/learned")
     learned.add_argument("--algo", default="ppo", choices=ALGOS, help="the learned policy's algorithm (default: ppo)")
-    learned.add_argument("--policy", default=None, help="a saved model zip (default: the shipped policy)")
+    learned.add_argument("--policy", action="append", default=[], metavar="[LABEL=]PATH",
+                         help="a saved model zip, estimate or scan observation, or 'shipped' (repeatable; "
+                              "default: the shipped policy)")
     learned.add_argument("--localizer", action="append", default=[], type=_localizer_name, metavar="NAME",
                          help="localizers to run (repeatable; default: oracle and gr)")
-    learned.add_argument("--set", action="append", default=[], choices=("paper", "hard", "worn"), metavar="NAME",
-                         help="a trial set: paper, hard, worn (repeatable; default: all)")
+    learned.add_argument("--set", type=comma_names, action="extend", default=[], metavar="NAME[,NAME]",
+                         help="trial sets: paper, hard, worn, robustness (repeatable; default: paper, hard, worn)")
+    learned.add_argument("--families", type=comma_names, default=None, metavar="F[,F]",
+                         help="robustness families of --set robustness (default: all 17)")
     learned.set_defaults(func=_learned)
 
     rep = sub.add_parser("report", help="one self-contained HTML report of a results folder")

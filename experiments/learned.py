@@ -5,18 +5,26 @@ every controller meets the very same trials (scenario, start offset, seed), so t
 paired, and the results folder has the paper study's layout (``trials.csv``, ``trajectories.csv``,
 ``summary*.json`` with the statistics, ``figures*/``, ``report.html``).
 
-Trial sets (``TRIAL_SETS``, each a function of the controllers, localizers, policy paths, reps,
-seed and ``quick`` returning `protocol.TrialSpec` lists):
+Trial sets (``TRIAL_SETS``, each a function of a `SetRequest` and the controller labels returning
+`protocol.TrialSpec` lists):
 
-| set     | scenarios              | start offsets                                     | lidar        | drive          |
-|---------|------------------------|---------------------------------------------------|--------------|----------------|
-| `paper` | SC, SW, DC, TW         | the paper's (+50 mm, +10 deg), (-50, -10), (0, 0) | default      | default        |
-| `hard`  | SC, SW, DC, TW, random | 3 drawn within +-100 mm, +-20 deg                 | `HARD_LIDAR` | default        |
-| `worn`  | as `hard`, same seeds  | as `hard`                                         | `HARD_LIDAR` | `WORN_ROBOT`   |
+| set          | scenarios              | start offsets                                     | lidar        | drive        |
+|--------------|------------------------|---------------------------------------------------|--------------|--------------|
+| `paper`      | SC, SW, DC, TW         | the paper's (+50 mm, +10 deg), (-50, -10), (0, 0) | default      | default      |
+| `hard`       | SC, SW, DC, TW, random | 3 drawn within +-100 mm, +-20 deg                 | `HARD_LIDAR` | default      |
+| `worn`       | as `hard`, same seeds  | as `hard`                                         | `HARD_LIDAR` | `WORN_ROBOT` |
+| `robustness` | each family's (`experiments.robustness`, 17 families or a subset), with the navigation prior        |||
 
-times ``reps`` (3: 36 / 45 / 45 trials per localizer and controller). Another set (e.g. a
-robustness suite's trial list) joins by one entry in ``TRIAL_SETS``; its trials are told apart by
-trial id, not by their condition column.
+times ``reps`` (3: 36 / 45 / 45 trials per localizer and controller); the robustness set has the
+suite's 16 draws per family (272 for all 17; 2 per family with ``quick``) whatever ``reps``. The
+default sets are `DEFAULT_SETS` (paper, hard, worn). Trials are told apart by trial id, not by
+their condition column.
+
+Policies. Any number of saved policies, estimate or scan observation (`parse_policies`:
+``shipped``, ``PATH`` or ``LABEL=PATH``), meet the baselines on the same trials; the shipped one
+is controller ``ALGO``, another ``ALGO@LABEL`` (`protocol.TrialSpec.policy_label`), in ids, in
+``trials.csv`` and in the tables. Each policy's training record and median ms per ``predict``
+(`experiments.policy_record`) join the table.
 
 On top of the shared summaries it writes, per set, localizer and controller:
 ``learned.json``, ``learned.md`` and ``learned.csv`` with the success rate and its Wilson 95 %
@@ -29,6 +37,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,39 +50,110 @@ from experiments.stats import wilson_interval
 
 BASELINES = ("pid", "pid+ekf")
 HARD_SCENARIOS = (*PAPER_SCENARIOS, "random")
-TrialSet = Callable[..., list]
+SHIPPED = "shipped"  # the --policy word for the shipped policy
+
+
+@dataclass(frozen=True)
+class SetRequest:
+    """What a trial set is built from: the localizers, repetitions, seed, ``quick`` and the
+    robustness families (the protocol sets ignore ``families``, the robustness set ``reps``)."""
+
+    localizers: tuple[str, ...]
+    reps: int
+    base_seed: int
+    quick: bool
+    families: tuple[str, ...]
+
+
+TrialSet = Callable[[SetRequest, Sequence[str]], list]  # (request, controller labels) -> TrialSpecs
 
 
 def _protocol_set(condition: str, scenarios: Sequence[str]) -> TrialSet:
-    def build(controllers_: Sequence[str], localizers: Sequence[str], paths: dict, reps: int, base_seed: int,
-              quick: bool) -> list:
+    def build(request: SetRequest, controllers_: Sequence[str]) -> list:
         from experiments.protocol import build_trials
 
-        paper = condition == "paper"
-        return build_trials(localizers=localizers, controllers_=controllers_, scenarios=scenarios,
-                            reps=(2 if paper else 1) if quick else reps, base_seed=base_seed, condition=condition,
-                            starts=1 if quick else None if paper else 3, controller_paths=paths)
+        paper, quick = condition == "paper", request.quick
+        return build_trials(localizers=request.localizers, controllers_=controllers_, scenarios=scenarios,
+                            reps=(2 if paper else 1) if quick else request.reps, base_seed=request.base_seed,
+                            condition=condition, starts=1 if quick else None if paper else 3)
 
     build.__doc__ = f"the {condition!r} condition of experiments.protocol over {', '.join(scenarios)}"
     return build
 
 
+def _robustness_set(request: SetRequest, controllers_: Sequence[str]) -> list:
+    """`experiments.robustness.suite_trials` of ``request.families``: DEFAULT_N draws per family
+    (QUICK_N with ``quick``; ``reps`` does not apply), with the navigation prior, as ``cartdock
+    robustness`` runs them."""
+    from experiments.robustness import DEFAULT_N, QUICK_N, suite_trials
+
+    methods = [f"{loc}/{ctrl}" for loc in request.localizers for ctrl in controllers_]
+    return suite_trials(request.families, methods, QUICK_N if request.quick else DEFAULT_N, request.base_seed)
+
+
 TRIAL_SETS: dict[str, TrialSet] = {"paper": _protocol_set("paper", PAPER_SCENARIOS),
                                    "hard": _protocol_set("hard", HARD_SCENARIOS),
-                                   "worn": _protocol_set("worn", HARD_SCENARIOS)}
+                                   "worn": _protocol_set("worn", HARD_SCENARIOS),
+                                   "robustness": _robustness_set}
+DEFAULT_SETS = ("paper", "hard", "worn")  # robustness (17 families x 16 draws) on request
+
+
+@dataclass(frozen=True)
+class PolicyEntry:
+    """A compared policy: ``label`` ("" for the shipped one) and its model zip (None: the shipped one)."""
+
+    label: str
+    path: str | None
+
+
+def parse_policies(texts: Sequence[str]) -> list[PolicyEntry]:
+    """``--policy`` values, each ``shipped``, ``PATH`` or ``LABEL=PATH`` (default label: the zip's
+    stem), into entries; no values: the shipped policy. Labels must be unique names (letters,
+    digits, '_', '.')."""
+    entries = []
+    for text in texts or [SHIPPED]:
+        label, eq, path = str(text).partition("=")
+        if not eq:
+            label, path = "", str(text)
+        if not eq and path == SHIPPED:
+            entries.append(PolicyEntry("", None))
+            continue
+        label = label if eq else Path(path).stem
+        if not path or not label or not label.replace("_", "").replace(".", "").isalnum():
+            raise ValueError(f"--policy {text!r}: give LABEL=PATH with a LABEL of letters, digits, '_' or '.' "
+                             f"(or {SHIPPED!r} for the shipped policy)")
+        entries.append(PolicyEntry(label, path))
+    labels = [e.label for e in entries]
+    repeated = sorted({label or SHIPPED for label in labels if labels.count(label) > 1})
+    if repeated:
+        raise ValueError(f"--policy: {', '.join(repeated)} given twice; label each policy (LABEL=PATH)")
+    return entries
 
 
 def learned_trials(algo: str = "ppo", localizers: Sequence[str] = ("oracle", "gr"),
                    baselines: Sequence[str] = BASELINES, reps: int = 3, base_seed: int = 0,
-                   quick: bool = False, sets: Sequence[str] = tuple(TRIAL_SETS), path=None) -> dict[str, list]:
-    """``{set: trials}``: the learned policy (``path``: a saved one, default the shipped one) and the
-    PID baselines on each trial set."""
+                   quick: bool = False, sets: Sequence[str] = DEFAULT_SETS,
+                   policies: Sequence[PolicyEntry] = (PolicyEntry("", None),),
+                   families: Sequence[str] | None = None) -> dict[str, list]:
+    """``{set: trials}``: the PID baselines and each learned policy (controller ``algo``, a labelled
+    one as ``ALGO@LABEL``) on each trial set, all on the same trials; ``families``: the robustness
+    set's (default: all)."""
+    from experiments.robustness import FAMILIES
+
     unknown = sorted(set(sets) - set(TRIAL_SETS))
     if unknown or not sets:
         raise ValueError(f"unknown trial set(s) {unknown or '(none given)'}; valid: {', '.join(TRIAL_SETS)}")
-    ctrls = list(dict.fromkeys([*baselines, algo]))
-    paths = {} if path is None else {algo: str(path)}
-    return {name: TRIAL_SETS[name](ctrls, localizers, paths, reps, base_seed, quick) for name in sets}
+    if families is not None and "robustness" not in sets:
+        raise ValueError("families choose robustness families: add the trial set 'robustness'")
+    request = SetRequest(tuple(localizers), reps, base_seed, quick, tuple(FAMILIES if families is None else families))
+    out = {}
+    for name in sets:
+        specs = TRIAL_SETS[name](request, list(baselines)) if baselines else []
+        for policy in policies:
+            specs += [replace(spec, controller_path=policy.path or "", policy_label=policy.label)
+                      for spec in TRIAL_SETS[name](request, [algo])]
+        out[name] = specs
+    return out
 
 
 def path_lengths(trajectories: pd.DataFrame) -> pd.Series:
@@ -107,15 +187,20 @@ def controller_stats(g: pd.DataFrame) -> dict[str, Any]:
 
 
 def learned_table(trials: pd.DataFrame, set_of: dict[str, str]) -> dict:
-    """{set: {localizer: {controller: stats, plus "by_scenario": {scenario: success rate}}}}; ``trials``
-    needs a ``path_length_m`` column; ``set_of`` maps trial id -> set name."""
+    """{set: {localizer: {controller: stats, plus "by_scenario": {scenario: success rate}}}} ("by_family"
+    instead for trials that all name a variant: the robustness families); ``trials`` needs a
+    ``path_length_m`` column; ``set_of`` maps trial id -> set name."""
     df = trials[trials["trial_id"].isin(set_of)].copy()
     df["set"] = df["trial_id"].map(set_of)
     df["success"], df["collided"] = _flag(df["success"]), _flag(df["collided"])
     out: dict = {}
+    variants = df["variant"].fillna("").astype(str) if "variant" in df else pd.Series("", index=df.index)
     for (name, localizer, controller), g in df.groupby(["set", "localizer", "controller"], sort=False):
         stats = controller_stats(g)
-        stats["by_scenario"] = {str(s): float(c["success"].mean()) for s, c in g.groupby("scenario", sort=False)}
+        by_family = variants[g.index].ne("").all()  # the robustness set: by family, not by scene
+        column = variants[g.index] if by_family else g["scenario"]
+        stats["by_family" if by_family else "by_scenario"] = {
+            str(s): float(c["success"].mean()) for s, c in g.groupby(column, sort=False)}
         out.setdefault(str(name), {}).setdefault(str(localizer), {})[str(controller)] = stats
     order = list(dict.fromkeys(set_of.values()))  # sets in the order given, controllers by name
     return {name: {loc: dict(sorted(by_ctrl.items())) for loc, by_ctrl in out[name].items()}
@@ -125,7 +210,7 @@ def learned_table(trials: pd.DataFrame, set_of: dict[str, str]) -> dict:
 def table_rows(table: dict) -> list[dict]:
     """One flat row per set, localizer and controller (the CSV)."""
     return [{"set": name, "localizer": loc, "controller": ctrl,
-             **{k: v for k, v in stats.items() if k != "by_scenario"}}
+             **{k: v for k, v in stats.items() if k not in ("by_scenario", "by_family")}}
             for name, by_loc in table.items() for loc, by_ctrl in by_loc.items() for ctrl, stats in by_ctrl.items()]
 
 
@@ -138,11 +223,11 @@ def learned_markdown(table: dict) -> str:
     for name, by_loc in table.items():
         lines += [f"### set `{name}`", "",
                   "| localizer | controller | success (n) | 95 % CI | collisions | sd x mm | sd y mm | sd yaw deg "
-                  "| median time to stop s | median path m | by scenario |",
+                  "| median time to stop s | median path m | by scenario (or family) |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for localizer, by_ctrl in by_loc.items():
             for controller, s in by_ctrl.items():
-                scenarios = " ".join(f"{sc} {100 * r:.0f}" for sc, r in s["by_scenario"].items())
+                scenarios = " ".join(f"{sc} {100 * r:.0f}" for sc, r in (s.get("by_scenario") or s["by_family"]).items())
                 lines.append(
                     f"| {localizer} | {controller} | {100 * s['success_rate']:.1f} % ({s['successes']}/{s['n']}) "
                     f"| {100 * s['ci_low']:.1f}-{100 * s['ci_high']:.1f} % | {100 * s['collision_rate']:.0f} % "
@@ -151,7 +236,7 @@ def learned_markdown(table: dict) -> str:
                     f"| {_number(s['median_path_length_m'], '.3f')} | {scenarios} |")
         lines.append("")
     lines.append("Success: Wilson 95 % interval. Spread (sample sd of the stop errors in S), time to stop and "
-                 "path length (medians) over the successful trials; by scenario: success %.")
+                 "path length (medians) over the successful trials; by scenario (robustness: by family): success %.")
     return "\n".join(lines) + "\n"
 
 
@@ -193,40 +278,56 @@ def learned_figure(table: dict, path: Path) -> None:
     write_atomic(path, buffer.getvalue())
 
 
-def run_learned(out: str | Path, algo: str = "ppo", path: str | None = None,
+def policies_markdown(policies: dict) -> str:
+    """The compared policies: observation, training timesteps and wall time, ms per ``predict``."""
+    lines = ["| policy | observation | path | timesteps | training wall time | ms per predict |", "|---|---|---|---|---|---|"]
+    for method, p in policies.items():
+        wall = p["training"].get("wall_time_s")
+        lines.append(f"| {method} | {p['observation']} | `{p['path']}` | {p['training'].get('timesteps', '-')} "
+                     f"| {'-' if wall is None else f'{wall / 60:.1f} min'} | {p['predict_ms']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_learned(out: str | Path, algo: str = "ppo", policies: Sequence[str] = (),
                 localizers: Sequence[str] = ("oracle", "gr"), baselines: Sequence[str] = BASELINES,
                 reps: int = 3, jobs: int = 1, base_seed: int = 0, quick: bool = False,
-                sets: Sequence[str] = tuple(TRIAL_SETS), progress: bool = True) -> dict:
+                sets: Sequence[str] = DEFAULT_SETS, families: Sequence[str] | None = None,
+                progress: bool = True) -> dict:
     """Run (or resume) the comparison into ``out``; returns the learned.json table.
 
-    ``path``: a saved policy (default: the shipped one). Use a fresh ``out`` per policy: finished
-    trials are recognised by their id, which names the algo, not the file.
+    ``policies``: `parse_policies` texts (default: the shipped policy); estimate and scan-CNN
+    policies alike (a scan policy observes `dock_env.scan_observation.ScanObservation` of the same
+    trial env, which `controllers.run_trial` wraps; GR still runs there, unread). A labelled
+    policy's trials are controller ``ALGO@LABEL``, so several policies share one study.
     """
     import controllers
     from experiments.paper import run_study
+    from experiments.policy_record import predict_ms, training_record
 
     out = Path(out)
-    policy = controllers.make(algo, path=path)  # fail now on an unknown algo or a missing file
-    if policy.observation_mode == "scan":
-        raise ValueError(f"{policy.path} is a scan-observation policy; the study envs give 'estimate' observations")
+    entries = parse_policies(policies)
+    loaded = {(f"{algo}@{e.label}" if e.label else algo): controllers.make(algo, path=e.path)
+              for e in entries}  # fail now on an unknown algo or a missing file
     unknown = sorted(set(baselines) - set(BASELINES) - {"pid+ukf"})
     if unknown:
         raise ValueError(f"unknown baseline(s) {unknown}; valid: pid, pid+ekf, pid+ukf")
-    by_set = learned_trials(algo, localizers, baselines, reps, base_seed, quick, sets, path)
+    by_set = learned_trials(algo, localizers, baselines, reps, base_seed, quick, sets, entries, families)
     specs = [spec for specs in by_set.values() for spec in specs]
     set_of = {spec.trial_id: name for name, specs in by_set.items() for spec in specs}
-    config = {"algo": algo, "policy": str(policy.path), "policy_config": policy.config, "reps": reps,
-              "base_seed": base_seed, "quick": quick, "localizers": list(localizers),
-              "baselines": list(baselines), "sets": list(sets)}
+    config = {"algo": algo, "policies": {m: {"path": str(p.path), "config": p.config} for m, p in loaded.items()},
+              "reps": reps, "base_seed": base_seed, "quick": quick, "localizers": list(localizers),
+              "baselines": list(baselines), "sets": list(sets), "families": None if families is None else list(families)}
     ref = "gr" if "gr" in localizers else localizers[0]
-    run_study(specs, out, jobs, name="learned", method=f"{ref}/{algo}", baseline=ref, config=config,
+    run_study(specs, out, jobs, name="learned", method=f"{ref}/{next(iter(loaded))}", baseline=ref, config=config,
               progress=progress)
     trials = pd.read_csv(out / "trials.csv")
     lengths = path_lengths(pd.read_csv(out / TRAJECTORIES_CSV))
     trials["path_length_m"] = trials["trial_id"].map(lengths)
     table = learned_table(trials, set_of)
-    write_json(out / "learned.json", manifest(study="learned", table=table, **config))
-    write_atomic(out / "learned.md", learned_markdown(table))
+    described = {m: {"path": str(p.path), "observation": p.observation_mode, "training": training_record(p),
+                     "predict_ms": predict_ms(p)} for m, p in loaded.items()}
+    write_json(out / "learned.json", manifest(study="learned", table=table, policy_records=described, **config))
+    write_atomic(out / "learned.md", learned_markdown(table) + "\n" + policies_markdown(described))
     write_atomic(out / "learned.csv", pd.DataFrame(table_rows(table)).to_csv(index=False))
     learned_figure(table, out / "figures_learned" / "learned.png")
     return table

@@ -79,6 +79,7 @@ class TrialSpec:
     variant: str = ""  # names what env_overrides change (a robustness family, a sensitivity setting)
     env_overrides: str = ""  # changes to the env's specs and scene (experiments.env_overrides.encode)
     prior: bool = False  # the localization stage tracks the navigation prior (dock_env.localization_stage)
+    policy_label: str = ""  # tells a saved policy from the controller's others ("": none): see controller_label
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -87,10 +88,20 @@ class TrialSpec:
             raise ValueError(f"TrialSpec.prior must be a bool, got {self.prior!r}")
         if self.env_overrides and not self.variant:
             raise ValueError("TrialSpec.env_overrides needs a variant: the name that keeps its trial ids apart")
-        if self.variant and not self.variant.replace("_", "").replace(".", "").isalnum():
+        if self.variant and not _is_name(self.variant):
             raise ValueError(f"TrialSpec.variant must be letters, digits, '_' or '.', got {self.variant!r}")
         if self.env_overrides:
             env_overrides.check_scene(self.env_overrides, self.scenario)
+        if self.policy_label and not (self.controller_path and _is_name(self.policy_label)):
+            raise ValueError("TrialSpec.policy_label must be letters, digits, '_' or '.' and needs a "
+                             f"controller_path, got {self.policy_label!r}")
+
+    @property
+    def controller_label(self) -> str:
+        """The controller's name in ids and the trials.csv column: ``controller``, or
+        ``CONTROLLER@POLICY_LABEL`` for a labelled saved policy (two policies of one algorithm, e.g. the
+        shipped PPO and a scan-CNN PPO, are then two methods of one study)."""
+        return f"{self.controller}@{self.policy_label}" if self.policy_label else self.controller
 
     @property
     def trial_id(self) -> str:
@@ -100,8 +111,13 @@ class TrialSpec:
         extra += (f"-{self.variant}" if self.variant else "") + ("-prior" if self.prior else "")
         if self.start_distance != DEFAULT_START_DISTANCE:
             extra += f"-d{round(self.start_distance * 1000)}"
-        return (f"{self.condition}-{self.scenario}-{self.localizer}-{self.controller}{extra}"
+        return (f"{self.condition}-{self.scenario}-{self.localizer}-{self.controller_label}{extra}"
                 f"-s{self.start_index}-r{self.rep}")
+
+
+def _is_name(text: str) -> bool:
+    """Letters, digits, '_' or '.': safe in a trial id and a file name."""
+    return text.replace("_", "").replace(".", "").isalnum()
 
 
 def _check_choices(kind: str, given: Iterable[str], valid: Sequence[str]) -> list[str]:
@@ -194,7 +210,7 @@ def run_one(spec: TrialSpec) -> dict:
     finite_ms = result.loc_ms[1:][result.loc_ms[1:] > 0]
     row = {
         "trial_id": spec.trial_id, "condition": spec.condition, "scenario": spec.scenario,
-        "localizer": spec.localizer, "controller": spec.controller,
+        "localizer": spec.localizer, "controller": spec.controller_label,
         "start_y_mm": round(spec.start_y * 1000, 6), "start_yaw_deg": round(math.degrees(spec.start_yaw), 6),
         "rep": spec.rep, "seed": spec.seed, "success": result.success, "collided": result.collided,
         "final_phase": result.final_phase, "x_err_mm": x_err * 1000, "y_err_mm": y_err * 1000,

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 
-def _names(text: str) -> list[str]:
+def comma_names(text: str) -> list[str]:
+    """"a,b,,c" -> ["a", "b", "c"]: a comma-separated option."""
     return [t for t in text.split(",") if t]
 
 
@@ -21,9 +22,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_N} trials per family (CI)")
     parser.add_argument("--n", type=_positive_int, default=None,
                         help=f"trials per family (default {DEFAULT_N}; {QUICK_N} with --quick)")
-    parser.add_argument("--families", type=_names, default=None, metavar="A,B",
+    parser.add_argument("--families", type=comma_names, default=None, metavar="A,B",
                         help=f"comma-separated families (default: all): {', '.join(FAMILIES)}")
-    parser.add_argument("--methods", type=_names, default=None, metavar="A,B",
+    parser.add_argument("--methods", type=comma_names, default=None, metavar="A,B",
                         help=f"comma-separated LOCALIZER/CONTROLLER[+FILTER] labels (default: {', '.join(METHODS)})")
     parser.add_argument("--seed", type=int, default=0, help="base seed of every family's draws and trial seeds")
     parser.add_argument("--no-prior", action="store_true",

@@ -9,7 +9,7 @@ from typing import Any
 from controllers.learned import PolicyAdapterWrapper
 from controllers.policy_io import vecnormalize_path
 from dock_env import LidarSpec, OracleLocalizer
-from experiments.training.config import TrainConfig, reward_spec
+from experiments.training.config import TrainConfig, residual_base, reward_spec
 from experiments.training.curriculum import CurriculumEnv
 from experiments.training.randomization import parse_ranges
 
@@ -68,7 +68,7 @@ def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
                             randomize=parse_ranges(config.randomize) if training else (),
                             **env_kwargs(config))
         adapted = PolicyAdapterWrapper(env, config.deadzone, None if config.belief == "raw" else config.belief,
-                                       residual=config.residual or None)
+                                       residual=config.residual or None, residual_base=residual_base(config))
         return Monitor(adapted, info_keywords=("is_success",))
 
     return build

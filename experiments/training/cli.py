@@ -23,6 +23,8 @@ _HELP = {
                  "robot.motor_lag=0.02:0.2,robot.odom_scale_sigma=0:0.04 (experiments/training/randomization.py)",
     "belief": "the belief stage the policy's features come from: raw, or a filter (ekf, ukf, ekf_scale, ukf_scale)",
     "residual": "b_v,b_omega: a residual policy, PID's command plus a correction bounded by these (action units)",
+    "residual_base": "comma-separated PIDParams overrides FIELD=VALUE of the residual policy's PID, e.g. "
+                     "v_max=0.4,slow_distance=0.25 (controllers/pid.py)",
     "timesteps": "total training env steps (with --throughput: steps per timed run)",
     "seed": "seed of the model, the training envs and (+10000) the evaluation env",
     "n_envs": "training envs stepped together",

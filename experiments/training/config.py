@@ -9,6 +9,7 @@ from pathlib import Path
 import dock_env
 from controllers.filters import FILTERS
 from controllers.learned import DEFAULT_DEADZONE, ResidualAction
+from controllers.pid import PIDParams
 from controllers.policy_io import ALGOS
 from dock_env import LidarSpec
 from dock_env.env import OBSERVATION_MODES, RewardSpec
@@ -29,6 +30,7 @@ class TrainConfig:
     randomize: tuple[str, ...] = ()  # per-episode ranges, "TARGET.FIELD=LOW:HIGH" each (training.randomization)
     belief: str = "raw"  # the belief stage the features come from: raw or a controllers.filters name
     residual: tuple[float, ...] = ()  # (b_v, b_omega): a residual policy on PID (controllers.learned); (): plain
+    residual_base: tuple[str, ...] = ()  # PIDParams overrides "FIELD=VALUE" of the residual policy's PID
     timesteps: int = bounded(1_000_000, ge=1)
     seed: int = bounded(0)
     n_envs: int = bounded(8, ge=1)
@@ -117,6 +119,9 @@ class TrainConfig:
             ResidualAction(self.residual)  # validates the bound
             if self.observation != "estimate":
                 raise ValueError("TrainConfig.residual needs observation='estimate'")
+        if self.residual_base and not self.residual:
+            raise ValueError("TrainConfig.residual_base needs residual (b_v,b_omega): it sets the residual's PID")
+        residual_base(self)
         parse_ranges(self.randomize)
         reward_spec(self)
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
@@ -145,18 +150,29 @@ class TrainConfig:
         return shlex.join(parts)
 
 
-def reward_spec(config: TrainConfig) -> RewardSpec:
-    """The RewardSpec of ``config.reward`` ("FIELD=VALUE" overrides of the defaults)."""
+def _overrides(items: tuple[str, ...], field: str) -> dict[str, float]:
+    """``("FIELD=NUMBER", ...)`` -> {FIELD: NUMBER}; ``field`` names the TrainConfig field in errors."""
     overrides = {}
-    for item in config.reward:
+    for item in items:
         name, eq, value = str(item).partition("=")
         try:
             overrides[name.strip()] = float(value)
         except ValueError:
-            raise ValueError(f"TrainConfig.reward entry {item!r} must read FIELD=NUMBER") from None
+            raise ValueError(f"TrainConfig.{field} entry {item!r} must read FIELD=NUMBER") from None
         if not eq:
-            raise ValueError(f"TrainConfig.reward entry {item!r} must read FIELD=NUMBER")
-    return build(RewardSpec, overrides, owner="RewardSpec (TrainConfig.reward)")
+            raise ValueError(f"TrainConfig.{field} entry {item!r} must read FIELD=NUMBER")
+    return overrides
+
+
+def reward_spec(config: TrainConfig) -> RewardSpec:
+    """The RewardSpec of ``config.reward`` ("FIELD=VALUE" overrides of the defaults)."""
+    return build(RewardSpec, _overrides(config.reward, "reward"), owner="RewardSpec (TrainConfig.reward)")
+
+
+def residual_base(config: TrainConfig) -> PIDParams:
+    """The residual policy's PID parameters: ``config.residual_base`` ("FIELD=VALUE") over PID's defaults."""
+    return build(PIDParams, _overrides(config.residual_base, "residual_base"),
+                 owner="PIDParams (TrainConfig.residual_base)")
 
 
 def train_config_record(config: TrainConfig) -> dict:

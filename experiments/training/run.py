@@ -10,7 +10,6 @@ import numpy as np
 
 from controllers.base import EnvBinding
 from controllers.learned import FEATURE_NAMES
-from controllers.pid import PIDParams
 from controllers.policy_io import FEATURES_VERSION, write_policy
 from experiments.io import git_commit, manifest, write_json
 from experiments.training.build import (
@@ -21,7 +20,7 @@ from experiments.training.build import (
     resume_model,
     scan_extractor_record,
 )
-from experiments.training.config import TrainConfig, reward_spec, train_config_record
+from experiments.training.config import TrainConfig, residual_base, reward_spec, train_config_record
 from experiments.training.randomization import parse_ranges
 
 
@@ -47,7 +46,7 @@ def policy_config(config: TrainConfig, binding: EnvBinding) -> dict:
             "robot": {"v_max": binding.v_max, "omega_max": binding.omega_max},
             "belief": None if config.belief == "raw" else config.belief,
             "residual": list(config.residual) or None,
-            "residual_base": asdict(PIDParams()) if config.residual else None,
+            "residual_base": asdict(residual_base(config)) if config.residual else None,
             "env": {"id": config.env_id, "reward": asdict(reward_spec(config)),
                     "randomize": [r.text for r in parse_ranges(config.randomize)],
                     "scenarios": list(config.scenarios), "localizer": config.localizer,
