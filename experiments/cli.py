@@ -198,8 +198,11 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _learned(args: argparse.Namespace) -> int:
+    import torch
+
     from experiments.learned import DEFAULT_SETS, run_learned
 
+    torch.set_num_threads(1)  # this process is the command's own; more threads only slow a batch of one
     _start_study(args)
     run_learned(args.out, algo=args.algo, policies=args.policy, localizers=args.localizer or ["oracle", "gr"],
                 reps=args.reps, jobs=args.jobs, base_seed=args.seed, quick=args.quick, progress=not args.no_progress,

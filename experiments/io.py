@@ -108,8 +108,6 @@ OUTPUTS = (
                         "targets"),
     ("robustness.md", "cartdock robustness: the same tables in Markdown"),
     ("robustness_failures.csv", "cartdock robustness: every failed trial, what it drew, its outcome and likely cause"),
-    ("scan_comparison.json", "experiments.scan_comparison: the scan-CNN policy against PPO and PID on GR"),
-    ("scan_comparison.md", "experiments.scan_comparison: the same table in Markdown"),
 )
 
 

@@ -8,12 +8,12 @@ paired, and the results folder has the paper study's layout (``trials.csv``, ``t
 Trial sets (``TRIAL_SETS``, each a function of a `SetRequest` and the controller labels returning
 `protocol.TrialSpec` lists):
 
-| set          | scenarios              | start offsets                                     | lidar        | drive        |
-|--------------|------------------------|---------------------------------------------------|--------------|--------------|
-| `paper`      | SC, SW, DC, TW         | the paper's (+50 mm, +10 deg), (-50, -10), (0, 0) | default      | default      |
-| `hard`       | SC, SW, DC, TW, random | 3 drawn within +-100 mm, +-20 deg                 | `HARD_LIDAR` | default      |
-| `worn`       | as `hard`, same seeds  | as `hard`                                         | `HARD_LIDAR` | `WORN_ROBOT` |
-| `robustness` | each family's (`experiments.robustness`, 17 families or a subset), with the navigation prior        |||
+| set          | scenarios              | start offsets                                | lidar        | drive        |
+|--------------|------------------------|----------------------------------------------|--------------|--------------|
+| `paper`      | SC, SW, DC, TW         | the paper's (+50 mm, +10 deg), (-50, -10), 0 | default      | default      |
+| `hard`       | SC, SW, DC, TW, random | 3 drawn within +-100 mm, +-20 deg            | `HARD_LIDAR` | default      |
+| `worn`       | as `hard`, same seeds  | as `hard`                                    | `HARD_LIDAR` | `WORN_ROBOT` |
+| `robustness` | each family's (`experiments.robustness`: 17 families or a subset; navigation prior)         |
 
 times ``reps`` (3: 36 / 45 / 45 trials per localizer and controller); the robustness set has the
 suite's 16 draws per family (272 for all 17; 2 per family with ``quick``) whatever ``reps``. The
@@ -194,7 +194,8 @@ def learned_table(trials: pd.DataFrame, set_of: dict[str, str]) -> dict:
     df["set"] = df["trial_id"].map(set_of)
     df["success"], df["collided"] = _flag(df["success"]), _flag(df["collided"])
     out: dict = {}
-    variants = df["variant"].fillna("").astype(str) if "variant" in df else pd.Series("", index=df.index)
+    variants = (df["variant"].astype(object).fillna("").astype(str) if "variant" in df
+                else pd.Series("", index=df.index))
     for (name, localizer, controller), g in df.groupby(["set", "localizer", "controller"], sort=False):
         stats = controller_stats(g)
         by_family = variants[g.index].ne("").all()  # the robustness set: by family, not by scene
@@ -227,7 +228,8 @@ def learned_markdown(table: dict) -> str:
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for localizer, by_ctrl in by_loc.items():
             for controller, s in by_ctrl.items():
-                scenarios = " ".join(f"{sc} {100 * r:.0f}" for sc, r in (s.get("by_scenario") or s["by_family"]).items())
+                breakdown = s.get("by_scenario") or s["by_family"]
+                scenarios = " ".join(f"{sc} {100 * r:.0f}" for sc, r in breakdown.items())
                 lines.append(
                     f"| {localizer} | {controller} | {100 * s['success_rate']:.1f} % ({s['successes']}/{s['n']}) "
                     f"| {100 * s['ci_low']:.1f}-{100 * s['ci_high']:.1f} % | {100 * s['collision_rate']:.0f} % "
@@ -280,7 +282,8 @@ def learned_figure(table: dict, path: Path) -> None:
 
 def policies_markdown(policies: dict) -> str:
     """The compared policies: observation, training timesteps and wall time, ms per ``predict``."""
-    lines = ["| policy | observation | path | timesteps | training wall time | ms per predict |", "|---|---|---|---|---|---|"]
+    lines = ["| policy | observation | path | timesteps | training wall time | ms per predict |",
+             "|---|---|---|---|---|---|"]
     for method, p in policies.items():
         wall = p["training"].get("wall_time_s")
         lines.append(f"| {method} | {p['observation']} | `{p['path']}` | {p['training'].get('timesteps', '-')} "
@@ -316,7 +319,8 @@ def run_learned(out: str | Path, algo: str = "ppo", policies: Sequence[str] = ()
     set_of = {spec.trial_id: name for name, specs in by_set.items() for spec in specs}
     config = {"algo": algo, "policies": {m: {"path": str(p.path), "config": p.config} for m, p in loaded.items()},
               "reps": reps, "base_seed": base_seed, "quick": quick, "localizers": list(localizers),
-              "baselines": list(baselines), "sets": list(sets), "families": None if families is None else list(families)}
+              "baselines": list(baselines), "sets": list(sets),
+              "families": None if families is None else list(families)}
     ref = "gr" if "gr" in localizers else localizers[0]
     run_study(specs, out, jobs, name="learned", method=f"{ref}/{next(iter(loaded))}", baseline=ref, config=config,
               progress=progress)

@@ -265,8 +265,87 @@ def test_learned_table_wilson_interval_spread_time_and_path_length():
 def test_a_trial_set_outside_the_table_is_refused():
     from experiments.learned import learned_trials
 
-    with pytest.raises(ValueError, match="paper, hard, worn"):
-        learned_trials(sets=["robustness"])
+    with pytest.raises(ValueError, match="paper, hard, worn, robustness"):
+        learned_trials(sets=["sensitivity"])
+    with pytest.raises(ValueError, match="add the trial set 'robustness'"):
+        learned_trials(sets=["paper"], families=["wall_gap"])
+    with pytest.raises(ValueError, match="unknown family.*valid: start_distance"):
+        learned_trials(sets=["robustness"], families=["wall_gaps"], quick=True)
+
+
+def test_the_robustness_set_gives_every_controller_the_suites_draws():
+    """The robustness set is the suite's trials (experiments.robustness.family_draws), the same for
+    the baselines and every policy, with the navigation prior as `cartdock robustness` runs them."""
+    from experiments.learned import PolicyEntry, learned_trials
+    from experiments.robustness import QUICK_N, family_draws
+
+    families = ["wall_gap", "start_offset"]
+    specs = learned_trials(localizers=("gr",), sets=["robustness"], quick=True, families=families,
+                           policies=[PolicyEntry("", None), PolicyEntry("other", "run/model.zip")])["robustness"]
+    trials = {}
+    for t in specs:
+        trials.setdefault(t.controller_label, set()).add(
+            (t.variant, t.start_index, t.scenario, t.start_y, t.start_yaw, t.start_distance, t.seed, t.env_overrides))
+    assert set(trials) == {"pid", "pid+ekf", "ppo", "ppo@other"}
+    first = trials["pid"]
+    assert all(found == first for found in trials.values()) and len(first) == len(families) * QUICK_N
+    expected = {(f, k, d.scenario, d.start_y, d.start_yaw, d.start_distance)
+                for f in families for k, d in enumerate(family_draws(f, QUICK_N))}
+    assert {t[:6] for t in first} == expected
+    assert all(t.prior and t.condition == "robustness" for t in specs)
+    assert {t.controller_path for t in specs if t.policy_label} == {"run/model.zip"}
+    assert {t.controller_path for t in specs if not t.policy_label} == {""}  # the shipped policy and PID
+    assert len({t.trial_id for t in specs}) == len(specs)
+
+
+def test_policies_are_parsed_into_unique_labels():
+    from experiments.learned import PolicyEntry, parse_policies
+
+    assert parse_policies([]) == [PolicyEntry("", None)]
+    assert parse_policies(["shipped", "runs/a/model_200000_steps.zip", "fast=runs/b/model.zip"]) == [
+        PolicyEntry("", None), PolicyEntry("model_200000_steps", "runs/a/model_200000_steps.zip"),
+        PolicyEntry("fast", "runs/b/model.zip")]
+    with pytest.raises(ValueError, match="model given twice"):
+        parse_policies(["runs/a/model.zip", "runs/b/model.zip"])
+    with pytest.raises(ValueError, match="shipped given twice"):
+        parse_policies(["shipped", "shipped"])
+    with pytest.raises(ValueError, match="LABEL=PATH"):
+        parse_policies(["my-run=runs/a/model.zip"])
+    with pytest.raises(ValueError, match="LABEL=PATH"):
+        parse_policies(["fast="])
+    args = build_parser().parse_args(["learned", "--set", "paper,robustness", "--families", "wall_gap,clutter",
+                                      "--policy", "shipped", "--policy", "a=x.zip"])
+    assert args.set == ["paper", "robustness"] and args.families == ["wall_gap", "clutter"]
+    assert args.policy == ["shipped", "a=x.zip"]
+
+
+def test_a_labelled_policy_is_its_own_method_in_ids_and_rows():
+    from experiments.protocol import TrialSpec
+
+    spec = TrialSpec("paper", "SC", "gr", "ppo", 0, 0.05, 0.17, 1, 7, controller_path="run/model.zip",
+                     policy_label="fast")
+    assert spec.controller_label == "ppo@fast" and spec.trial_id == "paper-SC-gr-ppo@fast-s0-r1"
+    assert TrialSpec("paper", "SC", "gr", "ppo", 0, 0.05, 0.17, 1, 7).trial_id == "paper-SC-gr-ppo-s0-r1"
+    with pytest.raises(ValueError, match="policy_label"):
+        TrialSpec("paper", "SC", "gr", "ppo", 0, 0.05, 0.17, 1, 7, policy_label="fast")  # no path
+    with pytest.raises(ValueError, match="policy_label"):
+        TrialSpec("paper", "SC", "gr", "ppo", 0, 0.05, 0.17, 1, 7, controller_path="m.zip", policy_label="a-b")
+
+
+def test_the_robustness_set_is_broken_down_by_family():
+    import pandas as pd
+
+    from experiments.learned import learned_markdown, learned_table
+
+    rows = [{"trial_id": f"r{k}", "condition": "robustness", "scenario": "DC", "localizer": "gr", "controller": "ppo",
+             "variant": family, "success": ok, "collided": False, "x_err_mm": 1.0, "y_err_mm": 0.5,
+             "yaw_err_deg": 0.1, "time_to_stop_s": 5.0, "path_length_m": 1.3}
+            for k, (family, ok) in enumerate([("wall_gap", True), ("wall_gap", False), ("clutter", True)])]
+    table = learned_table(pd.DataFrame(rows), {f"r{k}": "robustness" for k in range(3)})
+    ppo = table["robustness"]["gr"]["ppo"]
+    assert ppo["by_family"] == {"wall_gap": 0.5, "clutter": 1.0} and "by_scenario" not in ppo
+    assert ppo["successes"] == 2 and ppo["n"] == 3
+    assert "| wall_gap 50 clutter 100 |" in learned_markdown(table)
 
 
 @pytest.mark.slow

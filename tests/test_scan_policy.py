@@ -159,42 +159,45 @@ def test_bad_scan_policy_input_gives_clear_errors(tiny_scan_ppo):
         policy.wrap_env(gym.make(dock_env.ENV_ID, lidar=LidarSpec(range_max=8.0)))
 
 
-def test_comparison_table_separates_the_two_ppo_studies_with_wilson_intervals():
+def test_learned_trials_pair_a_scan_policy_with_the_shipped_one_and_the_baselines():
+    from experiments.learned import learned_trials, parse_policies
+
+    by_set = learned_trials(localizers=("gr",), baselines=("pid",), quick=True, sets=("paper", "hard"),
+                            policies=parse_policies(["shipped", "scan=policy/model.zip"]))
+    specs = [t for trials in by_set.values() for t in trials]
+    scan = [t for t in specs if t.controller_label == "ppo@scan"]
+    assert {t.controller_path for t in scan} == {"policy/model.zip"}
+    assert {t.controller_label for t in specs} == {"pid", "ppo", "ppo@scan"} and {t.localizer for t in specs} == {"gr"}
+    key = lambda t: (t.condition, t.scenario, t.start_index, t.rep, t.seed)  # noqa: E731
+    assert all(sorted(map(key, scan)) == sorted(key(t) for t in specs if t.controller_label == label)
+               for label in ("pid", "ppo"))
+    assert {"paper", "hard"} == {t.condition for t in scan}
+
+
+@pytest.mark.slow
+def test_cartdock_learned_runs_a_scan_policy_on_its_scan_observation(tiny_scan_ppo, tmp_path):
+    """`cartdock learned --policy scan=PATH`: the study's rows are those of the same trials run by hand
+    through `controllers.run_trial` with the scan controller (a second path to the same numbers)."""
+    import json
+
     import pandas as pd
 
-    from experiments.scan_comparison import comparison_markdown, comparison_table
+    from experiments.cli import main
+    from experiments.learned import learned_trials, parse_policies
+    from experiments.protocol import make_env
 
-    def row(study, controller, ok, y, ms):
-        return {"study": study, "condition": "paper", "scenario": "SC", "localizer": "gr", "controller": controller,
-                "success": ok, "collided": False, "x_err_mm": 1.0, "y_err_mm": y, "yaw_err_deg": 0.1,
-                "time_to_stop_s": 5.0, "loc_ms_median": ms}
-
-    rows = ([row("estimate", "ppo", True, 2.0, 3.0)] * 36 + [row("scan", "ppo", True, 10.0, 3.0)] * 9
-            + [row("scan", "ppo", False, 50.0, 3.0)] * 3 + [row("estimate", "pid", True, 0.0, 2.0)] * 4)
-    table = comparison_table(pd.DataFrame(rows))["paper"]
-    assert set(table) == {"gr/ppo", "scan/ppo", "gr/pid"}
-    z2 = 1.959963984540054 ** 2  # Wilson at k = n: lower bound n / (n + z^2), upper 1
-    np.testing.assert_allclose(table["gr/ppo"]["wilson_95"], [36 / (36 + z2), 1.0])
-    # 9 of 12: centre (k + z^2/2) / (n + z^2), half width z sqrt(k(n-k)/n + z^2/4) / (n + z^2)
-    centre, half = (9 + z2 / 2) / (12 + z2), math.sqrt(z2) * math.sqrt(9 * 3 / 12 + z2 / 4) / (12 + z2)
-    np.testing.assert_allclose(table["scan/ppo"]["wilson_95"], [centre - half, centre + half])
-    assert table["scan/ppo"]["successes"] == 9 and table["scan/ppo"]["y_err_mm"]["mean"] == 10.0
-    assert table["scan/ppo"]["localizer_ms_median"] == 0.0 and table["gr/pid"]["localizer_ms_median"] == 2.0
-    text = comparison_markdown({"paper": table}, {"pid": 0.1, "ppo": 0.2, "scan": 1.5}, {})
-    assert "| paper | scan/ppo | 9/12 (47-91 %) |" in text and "| 0.00 + 1.50 |" in text
-
-
-def test_comparison_trials_pair_the_scan_policy_with_the_baselines_on_the_same_trials():
-    from experiments.protocol import TrialSpec
-    from experiments.scan_comparison import comparison_trials
-
-    studies = comparison_trials("policy/model.zip", quick=True)
-    assert set(studies) == {"estimate", "scan"}
-    assert all(isinstance(t, TrialSpec) for specs in studies.values() for t in specs)
-    scan, estimate = studies["scan"], studies["estimate"]
-    assert {t.controller_path for t in scan} == {"policy/model.zip"} and {t.controller for t in scan} == {"ppo"}
-    assert {t.controller for t in estimate} == {"pid", "ppo"} and {t.localizer for t in scan + estimate} == {"gr"}
-    # the same trials (conditions, scenes, starts, seeds) for every controller
-    key = lambda t: (t.condition, t.scenario, t.start_index, t.rep, t.seed)  # noqa: E731
-    assert sorted(map(key, scan)) == sorted({key(t) for t in estimate})
-    assert {"paper", "hard"} <= {t.condition for t in scan}
+    model, out = tiny_scan_ppo / "model.zip", tmp_path / "study"
+    assert main(["learned", "--quick", "--set", "paper", "--localizer", "gr", "--policy", f"scan={model}",
+                 "--out", str(out), "--no-progress", "--jobs", "1"]) == 0
+    trials = pd.read_csv(out / "trials.csv").set_index("trial_id")
+    assert set(trials["controller"]) == {"pid", "pid+ekf", "ppo@scan"}
+    record = json.loads((out / "learned.json").read_text())
+    assert record["policy_records"]["ppo@scan"]["observation"] == "scan"
+    assert record["table"]["paper"]["gr"]["ppo@scan"]["n"] == 8  # 4 scenarios x 1 start x 2 reps
+    spec = next(t for t in learned_trials(localizers=("gr",), quick=True, sets=("paper",), baselines=(),
+                                          policies=parse_policies([f"scan={model}"]))["paper"])
+    result = controllers.run_trial(make_env(spec), ScanPolicyController(path=model), seed=spec.seed,
+                                   start_offset=(spec.start_y, spec.start_yaw), start_distance=spec.start_distance)
+    row = trials.loc[spec.trial_id]
+    assert row["steps"] == result.steps and bool(row["success"]) == result.success
+    assert row["y_err_mm"] == pytest.approx(result.stop_errors[1] * 1000)

@@ -10,6 +10,7 @@ import pytest
 import controllers
 import dock_env  # noqa: F401
 from controllers.learned import PolicyAdapterWrapper, ResidualAction
+from controllers.pid import PIDParams
 from dock_env import LidarSpec, RobotSpec
 from experiments.training import CurriculumEnv, TrainConfig
 from experiments.training.randomization import draw_options, parse_ranges
@@ -111,9 +112,42 @@ def test_residual_bound_is_checked_and_holds_pid_at_its_stop():
     with pytest.raises(ValueError, match="residual bound"):
         ResidualAction((0.5,))
     with pytest.raises(ValueError, match="residual bound"):
-        ResidualAction((0.5, 0.0))
+        ResidualAction((0.0, 0.0))
+    with pytest.raises(ValueError, match="residual bound"):
+        ResidualAction((0.5, -0.1))
     with pytest.raises(ValueError, match="estimate"):
         TrainConfig(residual=(0.5, 0.1), observation="scan")
+
+
+def test_a_zero_angular_bound_leaves_the_steering_to_pid_and_the_base_takes_its_own_parameters():
+    """a = clip(a_pid + b a', -1, 1) by its closed form: with b_omega = 0 the angular command is PID's
+    whatever the policy outputs; the base PID is the one of the given PIDParams."""
+    env = gym.make("CartDock-v2", scenario="SC", localizer="oracle")
+    base = PIDParams(v_max=0.4, slow_distance=0.25)
+    residual = ResidualAction((0.5, 0.0), base)
+    residual.bind(env)
+    assert residual.pid.params == base
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(1)
+    for k in range(40):
+        pid = residual.base(obs[None], episode_start=np.array([k == 0])).copy()
+        correction = rng.uniform(-1, 1, (1, 2))
+        action = residual.combine(correction)
+        assert action[0, 1] == pid[0, 1]
+        assert action[0, 0] == pytest.approx(np.clip(pid[0, 0] + 0.5 * correction[0, 0], -1, 1)) or np.all(
+            action == pid)  # held: PID's own command once it has stopped
+        obs, *_ = env.step(action[0])
+
+
+def test_residual_base_overrides_are_checked():
+    with pytest.raises(ValueError, match="needs residual"):
+        TrainConfig(residual_base=("v_max=0.4",))
+    with pytest.raises(ValueError, match="unknown PIDParams.*vmax.*valid: v_max"):
+        TrainConfig(residual=(1.0, 0.0), residual_base=("vmax=0.4",))
+    with pytest.raises(ValueError, match="FIELD=NUMBER"):
+        TrainConfig(residual=(1.0, 0.0), residual_base=("v_max",))
+    with pytest.raises(ValueError, match="v_min"):
+        TrainConfig(residual=(1.0, 0.0), residual_base=("v_max=0.01",))  # below v_min
 
 
 def test_policy_json_records_what_it_was_trained_on(tmp_path):
@@ -121,7 +155,7 @@ def test_policy_json_records_what_it_was_trained_on(tmp_path):
 
     config = TrainConfig(timesteps=256, n_envs=2, n_steps=64, batch_size=64, eval_freq=0, checkpoint_freq=0,
                          residual=(0.5, 0.1), belief="ekf", randomize=RANGES[:2], reward=("time_penalty=0.03",),
-                         seed=5)
+                         seed=5, residual_base=("v_max=0.4", "align_distance=0.8"))
     record = train(config, tmp_path / "run", verbose=False)
     import json
 
@@ -131,3 +165,5 @@ def test_policy_json_records_what_it_was_trained_on(tmp_path):
     assert saved["train_config"]["seed"] == 5 and saved["training"]["timesteps"] == record["timesteps"] >= 256
     policy = controllers.make("ppo", path=tmp_path / "run" / "model.zip")
     assert policy.filter_name == "ekf" and policy.residual is not None  # acts as it was trained
+    assert saved["residual_base"]["v_max"] == 0.4 and saved["residual_base"]["kp"] == PIDParams().kp
+    assert policy.residual.pid.params == PIDParams(v_max=0.4, align_distance=0.8)
