@@ -39,6 +39,7 @@ from experiments.protocol import (
     build_trials,
     pending_trials,
     run_trials,
+    spec_record,
 )
 from experiments.snapshots import plot_recognition
 
@@ -116,6 +117,7 @@ def _check_resumable(out: Path, record: dict) -> dict | None:
         return None
     previous = json.loads(path.read_text())
     before = {k: previous.get(k) for k in ("study", "config", "trials")}
+    before["trials"] = [spec_record(t) for t in before["trials"] or []]
     if _fingerprint(_plain(before)) != record["fingerprint"]:
         differs = _differences(_plain(before), record)
         raise ValueError(f"{out} holds a study made differently ({'; '.join(differs[:4])}"
@@ -142,6 +144,7 @@ def run_recorded(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, *, 
     out = Path(out)
     check_backend(backend, address)
     study = _plain({"study": name, "config": config, "trials": [asdict(s) for s in specs]})
+    study["trials"] = [spec_record(t) for t in study["trials"]]
     study["fingerprint"] = _fingerprint({k: study[k] for k in ("study", "config", "trials")})
     previous = _check_resumable(out, study)
     runs = list((previous or {}).get("runs", []))

@@ -27,7 +27,7 @@ import threading
 import zlib
 from collections.abc import Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, replace
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -115,9 +115,20 @@ class TrialSpec:
                 f"-s{self.start_index}-r{self.rep}")
 
 
+def spec_record(spec: TrialSpec | dict) -> dict:
+    """A trial's fields as saved (its trial file's ``spec``, the study manifest's trial list), less
+    those at their defaults: a field added to `TrialSpec` later, with a default that keeps the old
+    behaviour, leaves the records of earlier results folders as they were, so they still resume."""
+    record = asdict(spec) if isinstance(spec, TrialSpec) else dict(spec)
+    return {k: v for k, v in record.items() if k not in _SPEC_DEFAULTS or v != _SPEC_DEFAULTS[k]}
+
+
 def _is_name(text: str) -> bool:
     """Letters, digits, '_' or '.': safe in a trial id and a file name."""
     return text.replace("_", "").replace(".", "").isalnum()
+
+
+_SPEC_DEFAULTS = {f.name: f.default for f in fields(TrialSpec) if f.default is not MISSING}
 
 
 def _check_choices(kind: str, given: Iterable[str], valid: Sequence[str]) -> list[str]:
@@ -277,10 +288,9 @@ def pending_trials(specs: Sequence[TrialSpec], out: str | Path) -> list[TrialSpe
         if not path.exists():
             todo.append(spec)
             continue
-        saved = json.loads(path.read_text()).get("spec")
-        if saved != asdict(spec):
-            differs = sorted(k for k in {**asdict(spec), **(saved or {})}
-                             if (saved or {}).get(k) != asdict(spec).get(k))
+        saved, wanted = spec_record(json.loads(path.read_text()).get("spec") or {}), spec_record(spec)
+        if saved != wanted:
+            differs = sorted(k for k in {**wanted, **saved} if saved.get(k) != wanted.get(k))
             raise ValueError(f"{path} was made for another trial ({', '.join(differs)} differ); "
                              "use another output folder, or delete its trials to start over")
     return todo

@@ -210,6 +210,25 @@ def test_resuming_into_a_folder_made_differently_is_refused(done, capsys, argv, 
     assert _state(out) == before  # nothing rerun, nothing rewritten
 
 
+def test_a_folder_from_before_a_trial_field_was_added_resumes(done, tmp_path, capsys):
+    """A results folder written before `TrialSpec` had its newest fields (the manifest's trial list
+    and every trial file's spec without them) is the same study: it resumes, running nothing."""
+    import shutil
+
+    out = tmp_path / "older"
+    shutil.copytree(done[0], out)
+    newest = ("policy_label", "prior", "env_overrides", "variant")
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["trials"] = [{k: v for k, v in t.items() if k not in newest} for t in manifest["trials"]]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    for path in (out / "trials").glob("*.json"):
+        trial = json.loads(path.read_text())
+        trial["spec"] = {k: v for k, v in trial["spec"].items() if k not in newest}
+        path.write_text(json.dumps(trial))
+    assert cli.main(["paper", "--out", str(out), "--quick", "--no-progress"]) == 0
+    assert "ran 0 of 16 trials" in capsys.readouterr().out
+
+
 def test_a_no_op_rerun_keeps_the_total_wall_time(done, tmp_path):
     import shutil
 
