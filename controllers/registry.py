@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from controllers.filters import FILTERS
@@ -23,10 +24,33 @@ from dock_env.validation import build
 ControllerFactory = Callable[..., Any]
 
 
-def _pid(filter: str | None = None, filter_params: dict | None = None, **params) -> PIDDockingController:
-    """PID pure pursuit; keywords are `PIDParams` fields, plus the belief ``filter`` and its ``filter_params``."""
-    pid = build(PIDParams, params, owner="PIDParams (controller 'pid'; also filter, filter_params)")
+def _pid(filter: str | None = None, filter_params: dict | None = None, path=None, **params) -> PIDDockingController:
+    """PID pure pursuit; keywords are `PIDParams` fields, plus the belief ``filter`` and its ``filter_params``.
+
+    ``path``: a saved residual policy (`controllers.learned.ResidualAction`) whose base PID to run,
+    without the learned correction: its JSON's ``residual_base`` parameters (the keywords override
+    them). That PID alone is the ablation that shows what the learning adds."""
+    if path is not None:
+        params = {**residual_base(path), **params}
+    pid = build(PIDParams, params, owner="PIDParams (controller 'pid'; also filter, filter_params, path)")
     return PIDDockingController(pid, filter=filter, **(filter_params or {}))
+
+
+def residual_base(path) -> dict:
+    """The `PIDParams` fields a saved residual policy (model zip ``path``, its JSON beside it) runs
+    on ({} for default PID); ValueError if the policy is not a residual one."""
+    import json
+
+    from controllers import policy_io
+
+    zip_path = Path(path).with_suffix(".zip")
+    config_file = policy_io.config_path(zip_path)
+    if not config_file.is_file():
+        raise FileNotFoundError(f"policy config not found: {config_file}")
+    config = json.loads(config_file.read_text())
+    if not config.get("residual"):
+        raise ValueError(f"{zip_path} is not a residual policy (its JSON has no 'residual' bound): it has no base PID")
+    return dict(config.get("residual_base") or {})
 
 
 def _learned(algo: str) -> ControllerFactory:

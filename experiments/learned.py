@@ -24,7 +24,10 @@ Policies. Any number of saved policies, estimate or scan observation (`parse_pol
 ``shipped``, ``PATH`` or ``LABEL=PATH``), meet the baselines on the same trials; the shipped one
 is controller ``ALGO``, another ``ALGO@LABEL`` (`protocol.TrialSpec.policy_label`), in ids, in
 ``trials.csv`` and in the tables. Each policy's training record and median ms per ``predict``
-(`experiments.policy_record`) join the table.
+(`experiments.policy_record`) join the table. A residual policy (PID's command plus a learned
+correction) also brings its base PID alone, controller ``pid@base`` (``pid@LABEL.base``): PID with
+the parameters the policy runs on, so the tables tell what the learning adds from what a retuned
+PID gives (`residual_base_entry`; with ``pid`` among the baselines).
 
 On top of the shared summaries it writes, per set, localizer and controller:
 ``learned.json``, ``learned.md`` and ``learned.csv`` with the success rate and its Wilson 95 %
@@ -130,6 +133,19 @@ def parse_policies(texts: Sequence[str]) -> list[PolicyEntry]:
     return entries
 
 
+def residual_base_entry(algo: str, policy: PolicyEntry) -> PolicyEntry | None:
+    """For a residual policy (`controllers.learned.ResidualAction`), the entry of its base PID alone
+    (controller ``pid`` with the policy's ``residual_base`` parameters, `controllers.registry`):
+    label ``base`` for the shipped policy, ``LABEL.base`` for another; None for a plain policy.
+    That baseline shows what the learned correction adds to the PID it sits on."""
+    from controllers import policy_io
+
+    zip_path = policy_io.resolve_policy_path(algo, policy.path)
+    if not policy_io.read_config(zip_path, algo).get("residual"):
+        return None
+    return PolicyEntry(f"{policy.label}.base" if policy.label else "base", str(zip_path))
+
+
 def learned_trials(algo: str = "ppo", localizers: Sequence[str] = ("oracle", "gr"),
                    baselines: Sequence[str] = BASELINES, reps: int = 3, base_seed: int = 0,
                    quick: bool = False, sets: Sequence[str] = DEFAULT_SETS,
@@ -152,6 +168,10 @@ def learned_trials(algo: str = "ppo", localizers: Sequence[str] = ("oracle", "gr
         for policy in policies:
             specs += [replace(spec, controller_path=policy.path or "", policy_label=policy.label)
                       for spec in TRIAL_SETS[name](request, [algo])]
+            base = residual_base_entry(algo, policy)
+            if base is not None and "pid" in baselines:
+                specs += [replace(spec, controller_path=base.path, policy_label=base.label)
+                          for spec in TRIAL_SETS[name](request, ["pid"])]
         out[name] = specs
     return out
 

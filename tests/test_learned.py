@@ -273,27 +273,29 @@ def test_a_trial_set_outside_the_table_is_refused():
         learned_trials(sets=["robustness"], families=["wall_gaps"], quick=True)
 
 
-def test_the_robustness_set_gives_every_controller_the_suites_draws():
+def test_the_robustness_set_gives_every_controller_the_suites_draws(tiny_ppo):
     """The robustness set is the suite's trials (experiments.robustness.family_draws), the same for
     the baselines and every policy, with the navigation prior as `cartdock robustness` runs them."""
+    from controllers.policy_io import SHIPPED
     from experiments.learned import PolicyEntry, learned_trials
     from experiments.robustness import QUICK_N, family_draws
 
     families = ["wall_gap", "start_offset"]
+    other = str(tiny_ppo[0] / "model.zip")
     specs = learned_trials(localizers=("gr",), sets=["robustness"], quick=True, families=families,
-                           policies=[PolicyEntry("", None), PolicyEntry("other", "run/model.zip")])["robustness"]
+                           policies=[PolicyEntry("", None), PolicyEntry("other", other)])["robustness"]
     trials = {}
     for t in specs:
         trials.setdefault(t.controller_label, set()).add(
             (t.variant, t.start_index, t.scenario, t.start_y, t.start_yaw, t.start_distance, t.seed, t.env_overrides))
-    assert set(trials) == {"pid", "pid+ekf", "ppo", "ppo@other"}
+    assert set(trials) == {"pid", "pid+ekf", "ppo", "ppo@other", "pid@base"}  # the shipped policy is residual
     first = trials["pid"]
     assert all(found == first for found in trials.values()) and len(first) == len(families) * QUICK_N
     expected = {(f, k, d.scenario, d.start_y, d.start_yaw, d.start_distance)
                 for f in families for k, d in enumerate(family_draws(f, QUICK_N))}
     assert {t[:6] for t in first} == expected
     assert all(t.prior and t.condition == "robustness" for t in specs)
-    assert {t.controller_path for t in specs if t.policy_label} == {"run/model.zip"}
+    assert {t.controller_path for t in specs if t.policy_label} == {other, str(SHIPPED["ppo"])}
     assert {t.controller_path for t in specs if not t.policy_label} == {""}  # the shipped policy and PID
     assert len({t.trial_id for t in specs}) == len(specs)
 
@@ -330,6 +332,33 @@ def test_a_labelled_policy_is_its_own_method_in_ids_and_rows():
         TrialSpec("paper", "SC", "gr", "ppo", 0, 0.05, 0.17, 1, 7, policy_label="fast")  # no path
     with pytest.raises(ValueError, match="policy_label"):
         TrialSpec("paper", "SC", "gr", "ppo", 0, 0.05, 0.17, 1, 7, controller_path="m.zip", policy_label="a-b")
+
+
+def test_a_residual_policys_base_pid_runs_alone_and_joins_the_comparison(tiny_ppo):
+    """``pid`` with a residual policy's path is PID with the JSON's residual_base (read here directly);
+    the learned study adds it as ``pid@base`` for the shipped residual policy, not for a plain one."""
+    import json
+
+    from controllers.pid import PIDParams
+    from controllers.policy_io import SHIPPED
+    from experiments.learned import PolicyEntry, learned_trials
+
+    shipped = SHIPPED["ppo"]
+    recorded = json.loads(shipped.with_suffix(".json").read_text())
+    assert recorded["residual"] and recorded["residual_base"]
+    assert controllers.make("pid", path=shipped).params == PIDParams(**recorded["residual_base"])
+    assert controllers.make("pid", path=shipped, kp=2.0).params.kp == 2.0  # a keyword overrides the record
+    out, _ = tiny_ppo
+    with pytest.raises(ValueError, match="not a residual policy"):
+        controllers.make("pid", path=out / "model.zip")
+    trials = learned_trials(localizers=("gr",), sets=("paper",), quick=True,
+                            policies=(PolicyEntry("", None), PolicyEntry("tiny", str(out / "model.zip"))))["paper"]
+    labels = [t.controller_label for t in trials]
+    assert set(labels) == {"pid", "pid+ekf", "ppo", "ppo@tiny", "pid@base"}
+    assert labels.count("pid@base") == labels.count("pid")
+    base = [t for t in trials if t.controller_label == "pid@base"]
+    assert [(t.scenario, t.start_y, t.seed) for t in base] == [(t.scenario, t.start_y, t.seed) for t in trials
+                                                              if t.controller_label == "pid"]  # paired
 
 
 def test_the_robustness_set_is_broken_down_by_family():

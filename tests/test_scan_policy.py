@@ -159,18 +159,20 @@ def test_bad_scan_policy_input_gives_clear_errors(tiny_scan_ppo):
         policy.wrap_env(gym.make(dock_env.ENV_ID, lidar=LidarSpec(range_max=8.0)))
 
 
-def test_learned_trials_pair_a_scan_policy_with_the_shipped_one_and_the_baselines():
+def test_learned_trials_pair_a_scan_policy_with_the_shipped_one_and_the_baselines(tiny_scan_ppo):
     from experiments.learned import learned_trials, parse_policies
 
+    path = str(tiny_scan_ppo / "model.zip")
     by_set = learned_trials(localizers=("gr",), baselines=("pid",), quick=True, sets=("paper", "hard"),
-                            policies=parse_policies(["shipped", "scan=policy/model.zip"]))
+                            policies=parse_policies(["shipped", f"scan={path}"]))
     specs = [t for trials in by_set.values() for t in trials]
     scan = [t for t in specs if t.controller_label == "ppo@scan"]
-    assert {t.controller_path for t in scan} == {"policy/model.zip"}
-    assert {t.controller_label for t in specs} == {"pid", "ppo", "ppo@scan"} and {t.localizer for t in specs} == {"gr"}
+    assert {t.controller_path for t in scan} == {path}
+    assert {t.controller_label for t in specs} == {"pid", "ppo", "ppo@scan", "pid@base"}  # the shipped one's base
+    assert {t.localizer for t in specs} == {"gr"}
     key = lambda t: (t.condition, t.scenario, t.start_index, t.rep, t.seed)  # noqa: E731
     assert all(sorted(map(key, scan)) == sorted(key(t) for t in specs if t.controller_label == label)
-               for label in ("pid", "ppo"))
+               for label in ("pid", "ppo", "pid@base"))
     assert {"paper", "hard"} == {t.condition for t in scan}
 
 
