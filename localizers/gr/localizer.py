@@ -17,7 +17,7 @@ from scipy.stats import chi2
 
 from dock_env.geometry import Pose2D
 from dock_env.localization import CartEstimate, PosePrior
-from dock_env.specs import CartSpec
+from dock_env.specs import CartSpec, LidarSpec
 from localizers.common import check_params, clean_points, positive, positive_int
 from localizers.gr.candidates import (
     Candidate,
@@ -30,6 +30,7 @@ from localizers.gr.candidates import (
     short_pair_seeds,
     template_inliers,
 )
+from localizers.gr.beams import beam_model
 from localizers.gr.estimation import pixel_to_metric, ransac_rigid
 from localizers.gr.hfd import READINGS, HFDConfig, HFDResult, hfd
 from localizers.gr.matcher import match_descriptors, matched_keypoints
@@ -65,6 +66,7 @@ class GRParams:
     mouth_search: float = 0.3  # refinement: m, how far past the faithful rail ends to look for rails and legs
     min_leg_points: int = 3  # refinement: leg front-face points needed to use a leg
     seed: int = 0  # RANSAC sampling seed, used only when hypotheses are drawn
+    lidar: LidarSpec | None = None  # refinement: the sensor whose beams see the rails' far ends (None: LidarSpec())
     gate_probability: float = 0.999  # with a prior: chi-square(3) probability of the Mahalanobis gate (assumed)
     coarse_band: float = 2.0  # with a prior: the first refinement's band, in multiples of band (assumed)
     leg_min_length: float = 0.4  # with a prior: shortest leg-face segment, fraction of leg_length (assumed)
@@ -99,6 +101,7 @@ class GRParams:
             "coarse_band": (">= 1", lambda v: positive(v) and v >= 1),
             "leg_min_length": ("a fraction of leg_length in (0, 1]", lambda v: positive(v) and v <= 1),
             "leg_gap": ("> 0", positive), "leg_votes": ("an int >= 1", positive_int),
+            "lidar": ("a LidarSpec or None", lambda v: v is None or isinstance(v, LidarSpec)),
         })
         for name, choices in {**READINGS, "transform": TRANSFORMS}.items():
             if getattr(self, name) not in choices:
@@ -174,7 +177,7 @@ class GRLocalizer:
         self.reference = build_reference(self.cart, self.params, self.config)
         p = self.params
         self.refine_config = RefineConfig(p.band, p.mouth_window, p.mouth_search, p.min_leg_points,
-                                          p.gap_max * self.cart.rail_length)
+                                          p.gap_max * self.cart.rail_length, beam_model(p.lidar or LidarSpec()))
         self.coarse_refine_config = dataclasses.replace(self.refine_config, band=p.coarse_band * p.band)
         self.prior_config, self.leg_config = prior_configs(self.cart, p)
         self.gate = float(chi2.ppf(p.gate_probability, 3))

@@ -89,10 +89,10 @@ import numpy as np
 
 from dock_env.geometry import Pose2D
 from dock_env.specs import CartSpec
+from localizers.gr.beams import NEXT_BEAMS, BeamModel, next_beam_hits
 
 _MAD_TO_SIGMA = 1.4826
 _SIGMA_FLOOR = 1e-4  # m: no evidence is ever taken as exact
-_END_GAPS = 4  # gaps at a rail's far end whose median is the spacing there
 _SIDES = (1, -1)
 
 # Every step is a compiled kernel over the few hundred points near the cart (as numpy calls, their
@@ -107,6 +107,7 @@ class RefineConfig:
     mouth_search: float
     min_leg_points: int
     max_gap: float
+    beams: BeamModel
 
 
 @_jit
@@ -259,48 +260,120 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
 
 
 @_jit
-def _rail_end(u_sorted, max_gap):
-    """(end, variance) of one rail from its sorted u (step 4): the run with most points between
-    gaps wider than max_gap, its last point plus half the median of its last gaps."""
+def _run(u_sorted, max_gap):
+    """(first, last) indices into ``u_sorted`` of its run with most points between gaps wider than
+    max_gap (step 4)."""
     best_start, best_len, start = 0, 0, 0
     for k in range(1, len(u_sorted) + 1):
         if k == len(u_sorted) or u_sorted[k] - u_sorted[k - 1] > max_gap:
             if k - start > best_len:
                 best_start, best_len = start, k - start
             start = k
-    run = u_sorted[best_start:best_start + best_len][-2 * _END_GAPS:]
-    gaps = run[1:] - run[:-1]
-    spacing = np.median(gaps[-_END_GAPS:]) if len(gaps) else max_gap
-    noise = 0.0
-    if len(gaps) >= 2:
-        second = gaps[1:] - gaps[:-1]
-        noise = np.mean(second * second) / 6 * _t_factor(float(len(second)))
-    return run[-1] + spacing / 2, max(spacing**2 / 12 + noise, _SIGMA_FLOOR**2)
+    return best_start, best_start + best_len - 1
 
 
 @_jit
-def _far_end(q, left, right, half, max_gap):
-    """(found, u of the rails' back end, variance, mean v) from the last rail points of the sides
-    that have any (step 4)."""
-    ends, variances, faces = [], [], []
-    for idx, side in ((left, 1.0), (right, -1.0)):
-        if len(idx):
-            end, var = _rail_end(np.sort(q[idx, 0]), max_gap)
-            ends.append(end)
-            variances.append(var)
-            faces.append(side * half)
-    if not ends:
-        return False, 0.0, 0.0, 0.0
-    if len(ends) == 2 and abs(ends[0] - ends[1]) > 3.0 * math.sqrt(variances[0] + variances[1]):
-        k = 0 if ends[0] >= ends[1] else 1  # one rail is cut short: trust the farther one (the paper's primary)
-        return True, ends[k], variances[k], faces[k]
-    w_sum = e_sum = v_sum = 0.0
-    for k in range(len(ends)):
-        w = 1.0 / variances[k]
-        w_sum += w
-        e_sum += w * ends[k]
-        v_sum += w * faces[k]
-    return True, e_sum / w_sum, 1.0 / w_sum, v_sum / w_sum
+def _along_noise(mounts, pu, pv, range_sigma, range_sigma_per_m, noise_gain, half):
+    """The largest along-rail standard deviation of the range noise of a point (pu, pv) on a face at
+    |v| = half over the units that can see it: sigma(r, alpha) |cos beta| (step 4)."""
+    worst = 0.0
+    for j in range(len(mounts)):
+        du, dv = pu - mounts[j, 0], pv - mounts[j, 1]
+        r = math.hypot(du, dv)
+        if r <= 0.0 or (abs(mounts[j, 1]) >= half and mounts[j, 1] * pv > 0.0):
+            continue
+        cos_alpha = max(abs(dv) / r, 1e-3)
+        sigma = (range_sigma + range_sigma_per_m * r) * (1.0 + noise_gain * (1.0 / cos_alpha - 1.0))
+        worst = max(worst, sigma * abs(du) / r)
+    return worst
+
+
+@_jit
+def _far_end(q, left, right, half, length, max_gap, mounts, beams):
+    """(found, u of the rails' back end, variance, mean v, censored) from the rails' last points and
+    the beams (`BeamModel` ``beams``) that would have seen beyond them (step 4; ``mounts`` (J, 3) the
+    units in the rail frame)."""
+    sides = (left, right)
+    signs = (1.0, -1.0)
+    lasts = np.full(2, -1)
+    lower, upper = -np.inf, np.inf
+    for k in range(2):
+        idx = sides[k]
+        if len(idx) == 0:
+            continue
+        order = np.argsort(q[idx, 0])
+        first, last = _run(q[idx[order], 0], max_gap)
+        lasts[k] = idx[order[last]]
+        lower = max(lower, q[lasts[k], 0])
+        upper = min(upper, q[idx[order[first]], 0] + length)
+    if lower == -np.inf:
+        return False, 0.0, 0.0, 0.0, False
+    upper = max(upper, lower + _SIGMA_FLOOR)
+    hits = np.empty(2 * len(mounts) * NEXT_BEAMS)
+    log_keep = np.empty(len(hits))
+    count = 0
+    noise = face_sum = used_sum = 0.0
+    faces = used = 0
+    for k in range(2):
+        if lasts[k] < 0:
+            continue
+        pu, pv = q[lasts[k], 0], q[lasts[k], 1]
+        sigma = _along_noise(mounts, pu, pv, beams.range_sigma, beams.range_sigma_per_m, beams.noise_gain, half)
+        if pu == lower:
+            noise = sigma
+        rail_hits = np.empty(len(mounts) * NEXT_BEAMS)
+        rail_loss = np.empty(len(rail_hits))
+        n_rail = 0
+        cut = False
+        for j in range(len(mounts)):
+            h, p = next_beam_hits(mounts[j, 0], mounts[j, 1], mounts[j, 2], pu, pv, signs[k] * half, signs[k],
+                                  beams.step, beams.start, beams.sweep, beams.n_beams, beams.full_circle,
+                                  beams.cos_max_incidence, beams.range_min, beams.range_max, beams.dropout,
+                                  beams.dropout_gain)
+            if len(h) and h[0] < lower - 3.0 * sigma:
+                cut = True  # a beam that would have hit short of the other rail's last point is missing
+            rail_hits[n_rail:n_rail + len(h)] = h
+            rail_loss[n_rail:n_rail + len(h)] = p
+            n_rail += len(h)
+        face_sum += signs[k] * half
+        faces += 1
+        if cut:
+            continue
+        used_sum += signs[k] * half
+        used += 1
+        for i in range(n_rail):
+            if rail_hits[i] > lower:
+                hits[count] = min(rail_hits[i], upper)
+                log_keep[count] = math.log(max(rail_loss[i], 1e-300))
+                count += 1
+    if count == 0:  # nothing could have seen past the last points: E is only bounded
+        seed = min(max(length / 2, lower), upper)
+        middle = (lower + upper) / 2
+        var = (upper - lower) ** 2 / 12 + (seed - middle) ** 2 + noise * noise
+        return True, seed, max(var, _SIGMA_FLOOR**2), face_sum / faces, True
+    order = np.argsort(hits[:count])
+    mass = m1 = m2 = 0.0
+    a, log_w = lower, 0.0
+    for i in range(count + 1):
+        b = hits[order[i]] if i < count else upper
+        w = math.exp(log_w) * (b - a)
+        mass += w
+        m1 += w * (a + b) / 2
+        m2 += w * (a * a + a * b + b * b) / 3
+        if i < count:
+            a, log_w = b, log_w + log_keep[order[i]]
+    mean = m1 / mass
+    var = m2 / mass - mean * mean + noise * noise
+    return True, mean, max(var, _SIGMA_FLOOR**2), used_sum / used, False
+
+
+@_jit
+def _mounts_in(mounts, x, y, yaw):
+    """(J, 3) mounts (x, y, yaw in frame R) in the frame at (x, y, yaw)."""
+    out = np.empty_like(mounts)
+    out[:, :2] = _to_frame(np.ascontiguousarray(mounts[:, :2]), x, y, yaw)
+    out[:, 2] = mounts[:, 2] - yaw
+    return out
 
 
 @_jit
@@ -315,14 +388,14 @@ def _covariance(yaw, var_v, var_yaw, var_u, k, lever):
     return rot @ local @ rot.T
 
 
-_FAILED = (False, 0.0, 0.0, 0.0, np.zeros((3, 3)), False, False, False, False, False, 0.0)
+_FAILED = (False, 0.0, 0.0, 0.0, np.zeros((3, 3)), False, False, False, False, False, 0.0, False)
 
 
 @_jit
 def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_off,
-            band, window, search, min_leg_points, max_gap):
+            band, window, search, min_leg_points, max_gap, beams):
     """Steps 1-4 from the pin pose (x, y, yaw): (ok, pin x, y, yaw, covariance, legs evidence,
-    left leg, right leg, left rail, right rail, sigma along)."""
+    left leg, right leg, left rail, right rail, sigma along, far end unseen)."""
     u_min, u_max = -half_l - search, 3 * half_l
     fx, fy, fyaw = _compose(x, y, yaw, -x_off, -y_off, 0.0)
     q = _to_frame(points, fx, fy, fyaw)
@@ -338,6 +411,7 @@ def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_of
     q = _to_frame(points, fx, fy, fyaw)
     legs, u_along, var_u, v_along, leg_l, leg_r = _mouth(q, half, half_l, leg_length, band, search, window,
                                                          min_leg_points)
+    unseen = False
     if legs:
         inner_left = _rail_points(q, half, band, u_along + band, u_max, 1.0)
         inner_right = _rail_points(q, half, band, u_along + band, u_max, -1.0)
@@ -354,29 +428,31 @@ def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_of
                 legs, u_along, var_u, v_along, leg_l, leg_r = again
         du = u_along + half_l
     else:
-        found, u_along, var_u, v_along = _far_end(q, _rail_points(q, half, band, u_min, u_max, 1.0),
-                                                  _rail_points(q, half, band, u_min, u_max, -1.0), half, max_gap)
+        found, u_along, var_u, v_along, censored = _far_end(
+            q, _rail_points(q, half, band, u_min, u_max, 1.0), _rail_points(q, half, band, u_min, u_max, -1.0),
+            half, 2 * half_l, max_gap, _mounts_in(beams.mounts, fx, fy, fyaw), beams)
         if not found:
             return _FAILED
         du = u_along - half_l
+        unseen = censored
     fx, fy, fyaw = _shifted(fx, fy, fyaw, 0.0, 0.0, du)
     lever = x_off - (u_mid - du)
     px, py, pyaw = _compose(fx, fy, fyaw, x_off, y_off, 0.0)
     cov = _covariance(fyaw, var_v, var_yaw, var_u, v_along - y_off, lever)
-    return True, px, py, pyaw, cov, legs, leg_l, leg_r, len(left) > 0, len(right) > 0, math.sqrt(var_u)
+    return True, px, py, pyaw, cov, legs, leg_l, leg_r, len(left) > 0, len(right) > 0, math.sqrt(var_u), unseen
 
 
 def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
     """(pin pose, covariance, info) refined from the faithful ``pose``, or None if the rails have no points
     (before or after the rail fit turns the frame)."""
-    (ok, x, y, yaw, cov, legs, leg_l, leg_r, rail_l, rail_r, sigma_along) = _refine(
+    (ok, x, y, yaw, cov, legs, leg_l, leg_r, rail_l, rail_r, sigma_along, unseen) = _refine(
         np.ascontiguousarray(points, dtype=float), pose.x, pose.y, pose.yaw, cart.rail_gap / 2,
         cart.rail_length / 2, cart.leg_length, cart.half_width, *cart.goal_offset, cfg.band, cfg.mouth_window,
-        cfg.mouth_search, cfg.min_leg_points, cfg.max_gap)
+        cfg.mouth_search, cfg.min_leg_points, cfg.max_gap, cfg.beams)
     if not ok:
         return None
     info = {"evidence": "legs" if legs else "far_ends",
             "legs": tuple(s for s, used in zip(_SIDES, (leg_l, leg_r), strict=True) if used),
             "rail_sides": tuple(s for s, used in zip(_SIDES, (rail_l, rail_r), strict=True) if used),
-            "sigma_along": sigma_along}
+            "sigma_along": sigma_along, "far_end_unseen": unseen}
     return Pose2D(x, y, yaw), cov, info

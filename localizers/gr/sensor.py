@@ -31,9 +31,10 @@ BAND_SIGMAS = 4.0
 
 
 def sensor_params(lidar: LidarSpec) -> dict:
-    """The `GRParams` fields derived from ``lidar`` (module docstring): ``votes`` and ``band``."""
+    """The `GRParams` fields derived from ``lidar`` (module docstring): ``votes`` and ``band``, and
+    ``lidar`` itself, whose beams the refinement's far-end model follows (`localizers.gr.beams`)."""
     if not isinstance(lidar, LidarSpec):
         raise ValueError(f"lidar must be a LidarSpec, got {type(lidar).__name__}")
     votes = max(2, math.floor(REFERENCE_VOTES * REFERENCE_STEP / lidar.angle_increment))
     sigma = lidar.range_sigma + lidar.range_sigma_per_m * NOISE_RANGE
-    return {"votes": votes, "band": round(BAND_SIGMAS * sigma, 4)}
+    return {"votes": votes, "band": round(BAND_SIGMAS * sigma, 4), "lidar": lidar}
