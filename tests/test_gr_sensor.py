@@ -15,7 +15,7 @@ from localizers.gr.sensor import sensor_params
 def test_default_lidar_derives_todays_constants():
     derived = sensor_params(LidarSpec())
     defaults = localizers.GRParams()
-    assert derived == {"votes": defaults.votes, "band": defaults.band}
+    assert derived == {"votes": defaults.votes, "band": defaults.band, "lidar": LidarSpec()}
 
 
 @pytest.mark.parametrize("n_beams, votes", [(360, 4), (1600, 20), (3200, 40), (100, 2)])
