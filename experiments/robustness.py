@@ -57,9 +57,15 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
 ``rotating_lidar``
     Varies: the paper's sensing: rotating A2 scans (profile ``skew``), mixed pixels, incidence
     effects, mount errors; range: profile ``skew`` + mixed pixels, incidence, mount errors;
-    start 1.36 - 2.0 m. Hard: skewed scans (10 Hz sweeps half a turn   `do apart), mixed
-    pixels at depth jumps, mount errors. Source: ck_env.realism` ``paper`` (the paper's
-    robot) at 10 Hz control: the shipped learned policy refuses the 5 Hz loop.
+    start 1.36 - 2.0 m. Hard: skewed scans (10 Hz sweeps half a turn apart), mixed pixels at
+    depth jumps, mount errors. Source: `dock_env.realism` ``paper`` (the paper's robot) at 10 Hz
+    control: the shipped learned policy refuses the 5 Hz loop. The scans are *not* de-skewed
+    (`TrialSpec.deskew` stays False), although a robot with odometry would de-skew them: the
+    suite looks for what the localizers cannot take, the paper reports no de-skew, GR's far-end
+    model assumes a unit at rest during a scan (`localizers.gr.beams`) and this family is what
+    prices that assumption, and de-skew is measured on its own by ``cartdock realism`` and the
+    sensitivity axis ``realism`` (``<profile>_deskew``). Both ways, 16 trials (README, "GR's far
+    end from the beams"): raw 16/16 for gr/pid, gr/pid+ekf and gr/ppo; de-skewed 16, 16, 15.
 ``decoys_both``
     Varies: identical carts on both sides: each one's gap; start distance and offset; range:
     gaps 0.05 - 0.40 m each; 1.36 - 2.5 m; +-100 mm x +-15 deg. Hard: two decoys, one

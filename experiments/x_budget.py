@@ -22,9 +22,11 @@ the farthest visible face point u_vis, so the far end is read short by
 
 and, in that reading, the paper's GR errs along the rails by -min over the two faces of b_face,
 CL by -mean of b_face over the faces (`far_end_budget`). The refined GR reads the mouth from the
-legs' front faces while they are in view and adds half the last gap to the far end otherwise,
-so only the invisible part (l/2 - u_vis) is a bias for it. Occlusion by the robot's own body
-and by the other rail is not modelled: the budget is a lower bound on what a lidar misses.
+legs' front faces while they are in view and, otherwise, places the far end between the last
+point and the next beam's predicted hit (`localizers.gr.refine`, step 4), so only the invisible
+part (l/2 - u_vis) is a bias for it (when no beam could see past u_vis, its sigma says so).
+Occlusion by the robot's own body and by the other rail is not modelled: the budget is a lower
+bound on what a lidar misses.
 
 `spacing_on_face` (closed form) is checked against the simulator's points in a test;
 `budget_figure` draws the budget against the approach distance, angular resolution, incidence

@@ -42,7 +42,8 @@ def _face_hits(origins, angles, face):
 def cast(lidar: LidarSpec, robot: Pose2D, rng=None):
     """Points (frame R) of the rails' inner faces seen from ``robot`` (its pose in the cart frame):
     each beam's first hit on a face within u in [-l/2, l/2] and ahead of the robot's front (its body
-    hides the rails beside and behind it), within the incidence cut-off and the range limits; with ``rng``, Gaussian range noise sigma(r) and dropouts as `LidarSpec` says.
+    hides the rails beside and behind it), within the incidence cut-off and the range limits; with
+    ``rng``, Gaussian range noise sigma(r) and dropouts as `LidarSpec` says.
     Also returns, per face, the u of its first hit, its last hit and the nearest hit of any beam on
     the face's line beyond the last (inf: none)."""
     origins, angles = _beams(lidar, robot)
@@ -156,3 +157,18 @@ def test_a_far_end_no_beam_could_see_keeps_the_seed_and_widens_sigma():
     assert error == pytest.approx(0.0, abs=1e-9)
     u = robot.transform_points(points)[:, 0]
     assert sigma >= (u.min() + CART.rail_length - u.max()) / math.sqrt(12) - 1e-9
+
+
+# trials of the robustness suite where gr/pid stopped 36-66 mm short on main, the legs behind the
+# lidars and the far ends read as last point + half the median gap (README, "Robustness suite")
+FAILED_ON_MAIN = [("coarse_lidar", 5), ("coarse_lidar", 6), ("rotating_lidar", 0)]
+
+
+@pytest.mark.slow
+def test_robustness_trials_that_stopped_short_on_main_now_dock(tmp_path):
+    from experiments import robustness
+    from experiments.protocol import run_trials
+
+    specs = [robustness.suite_trials([family], ["gr/pid"], k + 1)[k] for family, k in FAILED_ON_MAIN]
+    trials = run_trials(specs, tmp_path, progress=False)
+    assert trials["success"].all(), trials[["trial_id", "final_phase", "x_err_mm"]]

@@ -19,6 +19,7 @@ from dock_env.geometry import Pose2D
 from dock_env.localization import CartEstimate, PosePrior
 from dock_env.specs import CartSpec, LidarSpec
 from localizers.common import check_params, clean_points, positive, positive_int
+from localizers.gr.beams import beam_model
 from localizers.gr.candidates import (
     Candidate,
     Seeds,
@@ -30,7 +31,6 @@ from localizers.gr.candidates import (
     short_pair_seeds,
     template_inliers,
 )
-from localizers.gr.beams import beam_model
 from localizers.gr.estimation import pixel_to_metric, ransac_rigid
 from localizers.gr.hfd import READINGS, HFDConfig, HFDResult, hfd
 from localizers.gr.matcher import match_descriptors, matched_keypoints

@@ -38,20 +38,49 @@ v to the left; w = rail_gap, t = leg_length, l = rail_length; side s = +1 left, 
    The rails are then refitted without the points at the mouth corner (u < u_mouth + band), and
    the mouth is read again in the refitted frame.
 4. Far ends, when no leg is visible (the robot is already entering): each rail's points are split
-   at gaps wider than ``max_gap`` (the paper's gap_max) and the run with most points is the rail.
-   The true end lies beyond the last true sample by a fraction of the next spacing s, uniform in
-   [0, s), so the end is estimated at last + s/2 with variance s^2 / 12 plus the range noise of
-   the last point (grazing rays put all of it along u). s is the median of the last
-   ``_END_GAPS`` gaps; the noise variance comes from the gaps' second differences: with gaps
-   g_i = s_i + n_(i+1) - n_i and slowly varying s_i, g_(i+1) - g_i has variance 6 sigma_n^2.
-   Two sides that agree (within 3 sigma) are averaged with inverse-variance weights; otherwise
-   one rail is cut short and the farther end is used (the paper's primary frame).
+   at gaps wider than ``max_gap`` (the paper's gap_max) and the run with most points is the rail;
+   its first and last points are f_s and b_s. Both rails end at the same u = E (the cart is
+   rectangular), and no rail is longer than l, so E lies in [B, U] with B = max_s b_s and
+   U = min_s f_s + l. Spacing grows fast along a rail under grazing rays (r dtheta / sin g), and
+   the last visible point may be set by the incidence cut-off, the range limit or a dropout
+   rather than by the end, so the end is not read from the gaps but from the beams that would
+   have seen beyond the last points (`localizers.gr.beams`, from the env's `LidarSpec`): for each
+   rail s and each unit j, the next beams after b_s meet the rail's fitted line at h_(s,j,1) <
+   h_(s,j,2) < ... (the next beam's predicted hit), each returning unless lost with the lidar's
+   dropout probability p_i = p(alpha_i) at its incidence. A beam that could not have returned
+   (beyond ``max_incidence``, out of range, behind the unit or outside its field of view) and all
+   after it are *censored*: they say nothing. If the end were at E, every uncensored beam with
+   h_i < E would have hit the rail, and none did, so the likelihood is
 
-The rail fit's variances and a rail end's noise term are read off a few residuals, so they are
-multiplied by nu / (nu - 2): an error standardised by an estimated scale is Student-t with nu
-degrees of freedom, whose variance that is, and with a few points the estimated scale is often
-far too small. nu is n - 1 - n_sides for the rail fit and the number of second differences for
-a rail end. (The legs' scales come from tens of points each and are used as they are.)
+       L(E) = prod_(s, j, i: h_(s,j,i) < E) p_(s,j,i)     on [B, U], 0 outside,
+
+   piecewise constant, and with a flat prior the posterior of E is L normalised. On the pieces
+   [a_m, a_(m+1)) of weight w_m (a_0 = B, then the sorted h, the last piece ending at U), with
+   masses M_m = w_m (a_(m+1) - a_m) and M = sum M_m,
+
+       E_hat = sum M_m (a_m + a_(m+1)) / 2 / M,
+       var_u = sum M_m (a_m^2 + a_m a_(m+1) + a_(m+1)^2) / 3 / M - E_hat^2 + sigma_b^2,
+
+   sigma_b the along-rail part of the range noise of the point that sets B (sigma(r, alpha)
+   |cos beta|, the largest over the units that see it). Without dropouts this is the middle of
+   [B, nearest next hit) with variance width^2 / 12 (the old "last + s/2" with s the median of
+   the last gaps is short wherever the spacing grows, since the next gap is the largest).
+   A rail whose next beam would have hit short of B (by more than 3 sigma of its last point's
+   along-rail noise), while the other rail was seen to B, lost that beam to an occluder or a
+   dropout: its beams beyond are then no evidence and it only bounds E from below (the paper's
+   primary frame is the farther rail). A censored end -- no uncensored beam beyond B on any
+   rail -- leaves E only bounded: the seed's end
+   (u = l/2, clamped into [B, U]) is kept and var_u = (U - B)^2 / 12 + (E_seed - (B + U)/2)^2 +
+   sigma_b^2, its mean squared error against a uniform E: the censoring widens sigma, it does
+   not move x. ``info["far_end_unseen"]`` says so. Assumptions: the robot is at rest during a
+   scan, nothing but the rail's end stops the next beams (an unmodelled blocker reads as a
+   dropout), and units that did not see b_s are credited with the beam after their nearest one
+   (`localizers.gr.beams`), which can only widen the interval.
+
+The rail fit's variances are read off a few residuals, so they are multiplied by nu / (nu - 2):
+an error standardised by an estimated scale is Student-t with nu degrees of freedom, whose
+variance that is, and with a few points the estimated scale is often far too small; nu is
+n - 1 - n_sides. (The legs' scales come from tens of points each and are used as they are.)
 
 Covariance of the pin (x, y, yaw) in frame R. In rail axes, with independent errors eps of the
 along measurement (step 3 or 4, variance var_u), e_v of the midline at u_mid (var_v) and delta of

@@ -13,6 +13,10 @@ The constants in `GRParams` were set for the default lidar (0.45 deg, range nois
   see the rails between the paper's start and stop, rounded to 0.1 mm: 0.02 m for the default
   lidar, 0.04 m for an RPLiDAR S2 (sigma 10 mm), 0.053 m for a Hokuyo UST-10LX.
 
+The refinement's far-end model needs the beams themselves (mounts, angular grid, incidence
+cut-off, range limits, dropout and noise models: `localizers.gr.beams`), so ``lidar`` is handed
+on as the `GRParams` field of that name.
+
 The paper's own values (h_min = 0.4 l, gap_max = 0.3 l) are the paper's and stay fractions of l;
 the image resolution stays 1 cm (finer loses sparse rails, coarser blurs the 42 cm gap less than
 it helps: the noise is handled by ``band``).
