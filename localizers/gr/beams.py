@@ -66,11 +66,17 @@ class BeamModel(NamedTuple):
 
 
 
+MOUNT_DIGITS = 9  # mounts are read to 1 nm / 1 nrad (`beam_model`)
+
+
 def beam_model(lidar: LidarSpec) -> BeamModel:
-    """The `BeamModel` of ``lidar``."""
+    """The `BeamModel` of ``lidar``. Its mounts are rounded to ``MOUNT_DIGITS`` decimals (1 nm,
+    1 nrad, far below any calibration), so that a unit rebuilt from a bag's transforms (a
+    quaternion round trip, 1e-16 off: `experiments.ros.scans.lidar_spec_from_scans`) gives the
+    estimates made online bit for bit."""
     if not isinstance(lidar, LidarSpec):
         raise ValueError(f"lidar must be a LidarSpec, got {type(lidar).__name__}")
-    mounts = np.array([[m.x, m.y, m.yaw] for m in lidar.mounts], dtype=float)
+    mounts = np.round(np.array([[m.x, m.y, m.yaw] for m in lidar.mounts], dtype=float), MOUNT_DIGITS)
     return BeamModel(mounts, float(lidar.angle_increment), float(lidar.start_angle),
                      1.0 if lidar.rotation == "ccw" else -1.0, int(lidar.n_beams), bool(lidar.full_circle),
                      math.cos(lidar.max_incidence), float(lidar.range_min), float(lidar.range_max),
