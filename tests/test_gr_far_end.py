@@ -11,6 +11,8 @@ from scipy.stats import chi2
 
 import localizers
 from dock_env.geometry import Pose2D, compose, inverse
+from dock_env.lidar_presets import sensor_profile
+from dock_env.sensor_effects import incidence_dropout
 from dock_env.specs import CartSpec, LidarSpec, RobotSpec
 from localizers.gr.refine import refine
 
@@ -48,7 +50,7 @@ def cast(lidar: LidarSpec, robot: Pose2D, rng=None):
     the face's line beyond the last (inf: none)."""
     origins, angles = _beams(lidar, robot)
     best_t = np.full(len(angles), np.inf)
-    best_u = np.zeros(len(angles))
+    best_u, best_cos = np.zeros(len(angles)), np.ones(len(angles))
     ok_any = np.zeros(len(angles), dtype=bool)
     truth = {}
     for side in (1.0, -1.0):
@@ -57,14 +59,15 @@ def cast(lidar: LidarSpec, robot: Pose2D, rng=None):
             & (t <= lidar.range_max)
         on_rail = visible & (np.abs(u) <= HALF_L) & (u >= robot.x + RobotSpec().length / 2)
         nearer = on_rail & (t < best_t)
-        best_t[nearer], best_u[nearer], ok_any[nearer] = t[nearer], u[nearer], True
+        best_t[nearer], best_u[nearer], best_cos[nearer], ok_any[nearer] = t[nearer], u[nearer], cos_a[nearer], True
         last = u[on_rail].max()
         beyond = u[visible & (u > last + 1e-9)]
         truth[side] = (u[on_rail].min(), last, beyond.min() if len(beyond) else math.inf)
     ranges = best_t[ok_any]
     if rng is not None:
         ranges = ranges + rng.standard_normal(len(ranges)) * (lidar.range_sigma + lidar.range_sigma_per_m * ranges)
-    keep = np.ones(len(ranges), dtype=bool) if rng is None else rng.random(len(ranges)) >= lidar.dropout
+    lost = incidence_dropout(best_cos[ok_any], lidar.dropout, lidar.incidence_dropout_gain)
+    keep = np.ones(len(ranges), dtype=bool) if rng is None else rng.random(len(ranges)) >= lost
     o, a = origins[ok_any][keep], angles[ok_any][keep]
     cart_points = o + ranges[keep, None] * np.c_[np.cos(a), np.sin(a)]
     return inverse(robot).transform_points(cart_points), truth
@@ -92,6 +95,7 @@ def old_far_end(points_cart: np.ndarray) -> float:
 
 
 COARSE = LidarSpec(n_beams=218, dropout=0.0)
+PAPER_DROPOUT_GAIN = sensor_profile("paper").incidence_dropout_gain
 POSITIONS = np.linspace(-0.88, -0.72, 17)  # robot centre in the cart frame: both lidars past the mouth
 
 
@@ -130,13 +134,15 @@ def test_the_old_end_model_reads_the_end_short_and_the_new_one_does_not():
     assert abs(np.mean(new)) < 0.1 * sigma
 
 
-def test_far_end_nees_over_noisy_casts_is_in_its_chi_square_band():
-    """Range noise, 2 % dropouts, 200 - 400 beams, poses along the last 0.16 m: the mean NEES of
-    the along-rail error lies in the 99 % chi-square band of its number of casts."""
+@pytest.mark.parametrize("dropout_gain", [0.0, PAPER_DROPOUT_GAIN])
+def test_far_end_nees_over_noisy_casts_is_in_its_chi_square_band(dropout_gain):
+    """Range noise, 2 % dropouts (and, with the paper profile's gain, up to ~20 % at the far ends'
+    incidence), 200 - 400 beams, poses along the last 0.16 m: the mean NEES of the along-rail
+    error lies in the 99 % chi-square band of its number of casts."""
     rng = np.random.default_rng(12)
     nees = []
     for _ in range(300):
-        lidar = LidarSpec(n_beams=int(rng.integers(200, 401)))
+        lidar = LidarSpec(n_beams=int(rng.integers(200, 401)), incidence_dropout_gain=dropout_gain)
         robot = Pose2D(rng.uniform(-0.88, -0.72), rng.uniform(-0.02, 0.02), math.radians(rng.uniform(-1, 1)))
         points, _ = cast(lidar, robot, rng)
         error, sigma, _ = refined_along(lidar, robot, points)

@@ -41,7 +41,8 @@ import numpy as np
 
 from dock_env.specs import LidarSpec
 
-NEXT_BEAMS = 4  # beams per unit followed beyond a rail's last point; beyond them the end counts as unseen
+NEXT_BEAMS = 64  # at most this many beams per unit are followed beyond a rail's last point ...
+TAIL = 1e-9  # ... and none once all of them being lost is less likely than this (the end lies before them)
 
 
 class BeamModel(NamedTuple):
@@ -87,10 +88,12 @@ def beam_model(lidar: LidarSpec) -> BeamModel:
 @numba.njit(cache=True, nogil=True)
 def next_beam_hits(mu, mv, psi, pu, pv, face, side, step, start, sweep, n_beams, full_circle, cos_max, range_min,
                    range_max, dropout, dropout_gain):
-    """(u, p) of the first NEXT_BEAMS beams of a unit at (mu, mv) facing psi beyond the point (pu, pv)
-    along the line v = face of side ``side`` (+1: the corridor is below it, -1: above; module
-    docstring): u the hits, p each beam's loss probability; the arrays stop before the first
-    censored beam (empty when the unit is on the face's far side)."""
+    """(u, p) of the next beams of a unit at (mu, mv) facing psi beyond the point (pu, pv) along the
+    line v = face of side ``side`` (+1: the corridor is below it, -1: above; module docstring): u
+    the hits, p each beam's loss probability. The arrays stop before the first censored beam
+    (empty when the unit is on the face's far side), after NEXT_BEAMS beams, or once the product
+    of the p falls below TAIL: with incidence-dependent dropouts a single loss can be likely
+    (p ~ 0.2 at 70 deg), so several beams are followed before the end can be taken as seen."""
     hits, losses = np.empty(NEXT_BEAMS), np.empty(NEXT_BEAMS)
     lateral = face - mv
     if lateral * side <= 0.0:
@@ -98,6 +101,7 @@ def next_beam_hits(mu, mv, psi, pu, pv, face, side, step, start, sweep, n_beams,
     k0 = int(np.rint(((sweep * (math.atan2(pv - mv, pu - mu) - psi - start)) % (2.0 * math.pi)) / step))
     direction = -int(sweep) if lateral > 0.0 else int(sweep)
     found = 0
+    all_lost = 1.0
     for i in range(1, NEXT_BEAMS + 1):
         k = k0 + direction * i
         if full_circle:
@@ -113,5 +117,8 @@ def next_beam_hits(mu, mv, psi, pu, pv, face, side, step, start, sweep, n_beams,
             break
         hits[found] = mu + t * math.cos(beta)
         losses[found] = dropout + (1.0 - dropout) * (1.0 - math.exp(-dropout_gain * (1.0 / abs(sin_b) - 1.0)))
+        all_lost *= losses[found]
         found += 1
+        if all_lost < TAIL:
+            break
     return hits[:found], losses[:found]
