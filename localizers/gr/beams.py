@@ -1,6 +1,8 @@
 """A lidar's beams against a rail face: where each unit's next beams beyond a point would hit the
 face's line, and how likely each of them was to return (the far-end model of
-`localizers.gr.refine`, step 4).
+`localizers.gr.refine`, step 4, whose kernel ``_next_beam_hits`` computes what follows; it lives
+there because a cached numba kernel is not recompiled when a kernel it calls from another module
+changes).
 
 Geometry, in a frame whose u axis runs along the face line v = f (the refinement's rail frame).
 Unit j sits at (m_u, m_v) facing psi_j; its beam k leaves at beta_k = psi_j + lambda_0 + s k dtheta
@@ -36,13 +38,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from dock_env.specs import LidarSpec
-
-NEXT_BEAMS = 64  # at most this many beams per unit are followed beyond a rail's last point ...
-TAIL = 1e-9  # ... and none once all of them being lost is less likely than this (the end lies before them)
 
 
 class BeamModel(NamedTuple):
@@ -83,42 +81,3 @@ def beam_model(lidar: LidarSpec) -> BeamModel:
                      math.cos(lidar.max_incidence), float(lidar.range_min), float(lidar.range_max),
                      float(lidar.dropout), float(lidar.incidence_dropout_gain), float(lidar.range_sigma),
                      float(lidar.range_sigma_per_m), float(lidar.incidence_noise_gain))
-
-
-@numba.njit(cache=True, nogil=True)
-def next_beam_hits(mu, mv, psi, pu, pv, face, side, step, start, sweep, n_beams, full_circle, cos_max, range_min,
-                   range_max, dropout, dropout_gain):
-    """(u, p) of the next beams of a unit at (mu, mv) facing psi beyond the point (pu, pv) along the
-    line v = face of side ``side`` (+1: the corridor is below it, -1: above; module docstring): u
-    the hits, p each beam's loss probability. The arrays stop before the first censored beam
-    (empty when the unit is on the face's far side), after NEXT_BEAMS beams, or once the product
-    of the p falls below TAIL: with incidence-dependent dropouts a single loss can be likely
-    (p ~ 0.2 at 70 deg), so several beams are followed before the end can be taken as seen."""
-    hits, losses = np.empty(NEXT_BEAMS), np.empty(NEXT_BEAMS)
-    lateral = face - mv
-    if lateral * side <= 0.0:
-        return hits[:0], losses[:0]
-    k0 = int(np.rint(((sweep * (math.atan2(pv - mv, pu - mu) - psi - start)) % (2.0 * math.pi)) / step))
-    direction = -int(sweep) if lateral > 0.0 else int(sweep)
-    found = 0
-    all_lost = 1.0
-    for i in range(1, NEXT_BEAMS + 1):
-        k = k0 + direction * i
-        if full_circle:
-            k = k % n_beams
-        elif k < 0 or k >= n_beams:
-            break
-        beta = psi + start + sweep * k * step
-        sin_b = math.sin(beta)
-        if lateral * sin_b <= 0.0:  # parallel to the line or away from it
-            break
-        t = lateral / sin_b
-        if abs(sin_b) < cos_max or t < range_min or t > range_max:
-            break
-        hits[found] = mu + t * math.cos(beta)
-        losses[found] = dropout + (1.0 - dropout) * (1.0 - math.exp(-dropout_gain * (1.0 / abs(sin_b) - 1.0)))
-        all_lost *= losses[found]
-        found += 1
-        if all_lost < TAIL:
-            break
-    return hits[:found], losses[:found]

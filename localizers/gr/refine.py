@@ -140,11 +140,13 @@ import numpy as np
 
 from dock_env.geometry import Pose2D
 from dock_env.specs import CartSpec
-from localizers.gr.beams import NEXT_BEAMS, BeamModel, next_beam_hits
+from localizers.gr.beams import BeamModel
 
 _MAD_TO_SIGMA = 1.4826
 _SIGMA_FLOOR = 1e-4  # m: no evidence is ever taken as exact
 _CORNER_GAPS = 4  # gaps along a rail's inner-face line behind a leg face whose median is the spacing there
+NEXT_BEAMS = 64  # at most this many beams per unit are followed beyond a rail's last point ...
+TAIL = 1e-9  # ... and none once all of them being lost is less likely than this (the end lies before them)
 _SIDES = (1, -1)
 
 # Every step is a compiled kernel over the few hundred points near the cart (as numpy calls, their
@@ -346,6 +348,45 @@ def _run(u_sorted, max_gap):
 
 
 @_jit
+def _next_beam_hits(mu, mv, psi, pu, pv, face, side, step, start, sweep, n_beams, full_circle, cos_max, range_min,
+                   range_max, dropout, dropout_gain):
+    """(u, p) of the next beams of a unit at (mu, mv) facing psi beyond the point (pu, pv) along the
+    line v = face of side ``side`` (+1: the corridor is below it, -1: above; `localizers.gr.beams`): u
+    the hits, p each beam's loss probability. The arrays stop before the first censored beam
+    (empty when the unit is on the face's far side), after NEXT_BEAMS beams, or once the product
+    of the p falls below TAIL: with incidence-dependent dropouts a single loss can be likely
+    (p ~ 0.2 at 70 deg), so several beams are followed before the end can be taken as seen."""
+    hits, losses = np.empty(NEXT_BEAMS), np.empty(NEXT_BEAMS)
+    lateral = face - mv
+    if lateral * side <= 0.0:
+        return hits[:0], losses[:0]
+    k0 = int(np.rint(((sweep * (math.atan2(pv - mv, pu - mu) - psi - start)) % (2.0 * math.pi)) / step))
+    direction = -int(sweep) if lateral > 0.0 else int(sweep)
+    found = 0
+    all_lost = 1.0
+    for i in range(1, NEXT_BEAMS + 1):
+        k = k0 + direction * i
+        if full_circle:
+            k = k % n_beams
+        elif k < 0 or k >= n_beams:
+            break
+        beta = psi + start + sweep * k * step
+        sin_b = math.sin(beta)
+        if lateral * sin_b <= 0.0:  # parallel to the line or away from it
+            break
+        t = lateral / sin_b
+        if abs(sin_b) < cos_max or t < range_min or t > range_max:
+            break
+        hits[found] = mu + t * math.cos(beta)
+        losses[found] = dropout + (1.0 - dropout) * (1.0 - math.exp(-dropout_gain * (1.0 / abs(sin_b) - 1.0)))
+        all_lost *= losses[found]
+        found += 1
+        if all_lost < TAIL:
+            break
+    return hits[:found], losses[:found]
+
+
+@_jit
 def _along_noise(mounts, pu, pv, range_sigma, range_sigma_per_m, noise_gain, half):
     """The largest along-rail standard deviation of the range noise of a point (pu, pv) on a face at
     |v| = half over the units that can see it: sigma(r, alpha) |cos beta| (step 4)."""
@@ -399,7 +440,7 @@ def _far_end(q, left, right, half, length, max_gap, mounts, beams):
         n_rail = 0
         cut = False
         for j in range(len(mounts)):
-            h, p = next_beam_hits(mounts[j, 0], mounts[j, 1], mounts[j, 2], pu, pv, signs[k] * half, signs[k],
+            h, p = _next_beam_hits(mounts[j, 0], mounts[j, 1], mounts[j, 2], pu, pv, signs[k] * half, signs[k],
                                   beams.step, beams.start, beams.sweep, beams.n_beams, beams.full_circle,
                                   beams.cos_max_incidence, beams.range_min, beams.range_max, beams.dropout,
                                   beams.dropout_gain)
