@@ -387,17 +387,20 @@ def _next_beam_hits(mu, mv, psi, pu, pv, face, side, step, start, sweep, n_beams
 
 
 @_jit
-def _along_noise(mounts, pu, pv, range_sigma, range_sigma_per_m, noise_gain, half):
+def _along_noise(mounts, pu, pv, half, beams):
     """The largest along-rail standard deviation of the range noise of a point (pu, pv) on a face at
-    |v| = half over the units that can see it: sigma(r, alpha) |cos beta| (step 4)."""
+    |v| = half, sigma(r, alpha) |cos beta|, over the units that could have measured it: on the
+    face's inner side, within ``max_incidence`` and the range limits (step 4)."""
     worst = 0.0
     for j in range(len(mounts)):
         du, dv = pu - mounts[j, 0], pv - mounts[j, 1]
         r = math.hypot(du, dv)
-        if r <= 0.0 or (abs(mounts[j, 1]) >= half and mounts[j, 1] * pv > 0.0):
+        if r < beams.range_min or r > beams.range_max or (abs(mounts[j, 1]) >= half and mounts[j, 1] * pv > 0.0):
             continue
-        cos_alpha = max(abs(dv) / r, 1e-3)
-        sigma = (range_sigma + range_sigma_per_m * r) * (1.0 + noise_gain * (1.0 / cos_alpha - 1.0))
+        cos_alpha = abs(dv) / r
+        if cos_alpha < beams.cos_max_incidence:
+            continue
+        sigma = (beams.range_sigma + beams.range_sigma_per_m * r) * (1.0 + beams.noise_gain * (1.0 / cos_alpha - 1.0))
         worst = max(worst, sigma * abs(du) / r)
     return worst
 
@@ -432,7 +435,7 @@ def _far_end(q, left, right, half, length, max_gap, mounts, beams):
         if lasts[k] < 0:
             continue
         pu, pv = q[lasts[k], 0], q[lasts[k], 1]
-        sigma = _along_noise(mounts, pu, pv, beams.range_sigma, beams.range_sigma_per_m, beams.noise_gain, half)
+        sigma = _along_noise(mounts, pu, pv, half, beams)
         if pu == lower:
             noise = sigma
         rail_hits = np.empty(len(mounts) * NEXT_BEAMS)
