@@ -65,7 +65,8 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
     model assumes a unit at rest during a scan (`localizers.gr.beams`) and this family is what
     prices that assumption, and de-skew is measured on its own by ``cartdock realism`` and the
     sensitivity axis ``realism`` (``<profile>_deskew``). Both ways, 16 trials (README, "GR's far
-    end from the beams"): raw 16/16 for gr/pid, gr/pid+ekf and gr/ppo; de-skewed 16, 16, 15.
+    end from the beams"): raw 15/16 for gr/pid, 16/16 for gr/pid+ekf and gr/ppo; de-skewed 16,
+    16, 15: the same count, the EKF's |x| halved (8.1 -> 4.0 mm mean).
 ``decoys_both``
     Varies: identical carts on both sides: each one's gap; start distance and offset; range:
     gaps 0.05 - 0.40 m each; 1.36 - 2.5 m; +-100 mm x +-15 deg. Hard: two decoys, one
