@@ -165,12 +165,11 @@ def test_a_far_end_no_beam_could_see_keeps_the_seed_and_widens_sigma():
     assert sigma >= (u.min() + CART.rail_length - u.max()) / math.sqrt(12) - 1e-9
 
 
-# trials of the robustness suite where gr/pid stopped 36-66 mm short on main, the legs behind the
+# trials of the robustness suite where gr/pid stopped 55-66 mm short on main, the legs behind the
 # lidars and the far ends read as last point + half the median gap (README, "Robustness suite")
 FAILED_ON_MAIN = [("coarse_lidar", 5), ("coarse_lidar", 6), ("rotating_lidar", 0)]
 
 
-@pytest.mark.slow
 def test_robustness_trials_that_stopped_short_on_main_now_dock(tmp_path):
     from experiments import robustness
     from experiments.protocol import run_trials

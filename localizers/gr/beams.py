@@ -29,8 +29,9 @@ k_0. The next beams along the face are k_0 + d, k_0 + 2 d, ... with d = -s sign(
 of du / dk). For a unit that did not see the point, k_0 = round(phi) is its nearest beam, and the
 beams counted from k_0 + d can only lie farther along the face than its true next beam: that
 widens, never narrows, the interval the refinement derives. Assumptions: the unit is at rest
-during the scan (a rotating scan's motion shifts the bearings by under a beam) and nothing
-between the unit and the face blocks the next beams.
+during the scan (a de-skewed point is moved off its beam by the robot's motion over the sweep,
+under a beam here, and a skewed scan's faces are where the sweep saw them) and nothing between
+the unit and the face blocks the next beams.
 """
 
 from __future__ import annotations
@@ -62,7 +63,6 @@ class BeamModel(NamedTuple):
     range_sigma: float
     range_sigma_per_m: float
     noise_gain: float
-
 
 
 MOUNT_DIGITS = 9  # mounts are read to 1 nm / 1 nrad (`beam_model`)
