@@ -60,20 +60,49 @@ v to the left; w = rail_gap, t = leg_length, l = rail_length; side s = +1 left, 
    The rails are then refitted without the points at the mouth corner (u < u_mouth + band), and
    the mouth is read again in the refitted frame.
 4. Far ends, when no leg is visible (the robot is already entering): each rail's points are split
-   at gaps wider than ``max_gap`` (the paper's gap_max) and the run with most points is the rail.
-   The true end lies beyond the last true sample by a fraction of the next spacing s, uniform in
-   [0, s), so the end is estimated at last + s/2 with variance s^2 / 12 plus the range noise of
-   the last point (grazing rays put all of it along u). s is the median of the last
-   ``_END_GAPS`` gaps; the noise variance comes from the gaps' second differences: with gaps
-   g_i = s_i + n_(i+1) - n_i and slowly varying s_i, g_(i+1) - g_i has variance 6 sigma_n^2.
-   Two sides that agree (within 3 sigma) are averaged with inverse-variance weights; otherwise
-   one rail is cut short and the farther end is used (the paper's primary frame).
+   at gaps wider than ``max_gap`` (the paper's gap_max) and the run with most points is the rail;
+   its first and last points are f_s and b_s. Both rails end at the same u = E (the cart is
+   rectangular), and no rail is longer than l, so E lies in [B, U] with B = max_s b_s and
+   U = min_s f_s + l. Spacing grows fast along a rail under grazing rays (r dtheta / sin g), and
+   the last visible point may be set by the incidence cut-off, the range limit or a dropout
+   rather than by the end, so the end is not read from the gaps but from the beams that would
+   have seen beyond the last points (`localizers.gr.beams`, from the env's `LidarSpec`): for each
+   rail s and each unit j, the next beams after b_s meet the rail's fitted line at h_(s,j,1) <
+   h_(s,j,2) < ... (the next beam's predicted hit), each returning unless lost with the lidar's
+   dropout probability p_i = p(alpha_i) at its incidence. A beam that could not have returned
+   (beyond ``max_incidence``, out of range, behind the unit or outside its field of view) and all
+   after it are *censored*: they say nothing. If the end were at E, every uncensored beam with
+   h_i < E would have hit the rail, and none did, so the likelihood is
 
-The rail fit's variances, a leg's and a rail end's noise terms are read off a few residuals, so they
-are multiplied by nu / (nu - 2): an error standardised by an estimated scale is Student-t with nu
+       L(E) = prod_(s, j, i: h_(s,j,i) < E) p_(s,j,i)     on [B, U], 0 outside,
+
+   piecewise constant, and with a flat prior the posterior of E is L normalised. On the pieces
+   [a_m, a_(m+1)) of weight w_m (a_0 = B, then the sorted h, the last piece ending at U), with
+   masses M_m = w_m (a_(m+1) - a_m) and M = sum M_m,
+
+       E_hat = sum M_m (a_m + a_(m+1)) / 2 / M,
+       var_u = sum M_m (a_m^2 + a_m a_(m+1) + a_(m+1)^2) / 3 / M - E_hat^2 + sigma_b^2,
+
+   sigma_b the along-rail part of the range noise of the point that sets B (sigma(r, alpha)
+   |cos beta|, the largest over the units that see it). Without dropouts this is the middle of
+   [B, nearest next hit) with variance width^2 / 12 (the old "last + s/2" with s the median of
+   the last gaps is short wherever the spacing grows, since the next gap is the largest).
+   A rail whose next beam would have hit short of B (by more than 3 sigma of its last point's
+   along-rail noise), while the other rail was seen to B, lost that beam to an occluder or a
+   dropout: its beams beyond are then no evidence and it only bounds E from below (the paper's
+   primary frame is the farther rail). A censored end -- no uncensored beam beyond B on any
+   rail -- leaves E only bounded: the seed's end (u = l/2, clamped into [B, U]) is kept and
+   var_u = (U - B)^2 / 12 + (E_seed - (B + U)/2)^2 + sigma_b^2, its mean squared error against
+   a uniform E: the censoring widens sigma, it does not move x (``info["far_end_unseen"]``).
+   Assumptions: the robot is at rest during a scan, nothing but the rail's end stops the next
+   beams (an unmodelled blocker reads as a dropout), and units that did not see b_s are credited
+   with the beam after their nearest one (`localizers.gr.beams`), which can only widen the
+   interval.
+
+The rail fit's variances and a leg's noise term are read off a few residuals, so they are
+multiplied by nu / (nu - 2): an error standardised by an estimated scale is Student-t with nu
 degrees of freedom, whose variance that is, and with a few points the estimated scale is often
-far too small. nu is n - 1 - n_sides for the rail fit, n - 1 for a leg's n points and the number
-of second differences for a rail end.
+far too small. nu is n - 1 - n_sides for the rail fit and n - 1 for a leg's n points.
 
 Covariance of the pin (x, y, yaw) in frame R. In rail axes, with independent errors eps of the
 along measurement (step 3 or 4, variance var_u), e_v of the midline at u_mid (var_v) and delta of
@@ -111,11 +140,13 @@ import numpy as np
 
 from dock_env.geometry import Pose2D
 from dock_env.specs import CartSpec
+from localizers.gr.beams import BeamModel
 
 _MAD_TO_SIGMA = 1.4826
 _SIGMA_FLOOR = 1e-4  # m: no evidence is ever taken as exact
-_END_GAPS = 4  # gaps at a rail's far end whose median is the spacing there
 _CORNER_GAPS = 4  # gaps along a rail's inner-face line behind a leg face whose median is the spacing there
+NEXT_BEAMS = 64  # at most this many beams per unit are followed beyond a rail's last point ...
+TAIL = 1e-9  # ... and none once all of them being lost is less likely than this (the end lies before them)
 _SIDES = (1, -1)
 
 # Every step is a compiled kernel over the few hundred points near the cart (as numpy calls, their
@@ -130,6 +161,7 @@ class RefineConfig:
     mouth_search: float
     min_leg_points: int
     max_gap: float
+    beams: BeamModel
 
 
 @_jit
@@ -303,48 +335,162 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
 
 
 @_jit
-def _rail_end(u_sorted, max_gap):
-    """(end, variance) of one rail from its sorted u (step 4): the run with most points between
-    gaps wider than max_gap, its last point plus half the median of its last gaps."""
+def _run(u_sorted, max_gap):
+    """(first, last) indices into ``u_sorted`` of its run with most points between gaps wider than
+    max_gap (step 4)."""
     best_start, best_len, start = 0, 0, 0
     for k in range(1, len(u_sorted) + 1):
         if k == len(u_sorted) or u_sorted[k] - u_sorted[k - 1] > max_gap:
             if k - start > best_len:
                 best_start, best_len = start, k - start
             start = k
-    run = u_sorted[best_start:best_start + best_len][-2 * _END_GAPS:]
-    gaps = run[1:] - run[:-1]
-    spacing = np.median(gaps[-_END_GAPS:]) if len(gaps) else max_gap
-    noise = 0.0
-    if len(gaps) >= 2:
-        second = gaps[1:] - gaps[:-1]
-        noise = np.mean(second * second) / 6 * _t_factor(float(len(second)))
-    return run[-1] + spacing / 2, max(spacing**2 / 12 + noise, _SIGMA_FLOOR**2)
+    return best_start, best_start + best_len - 1
 
 
 @_jit
-def _far_end(q, left, right, half, max_gap):
-    """(found, u of the rails' back end, variance, mean v) from the last rail points of the sides
-    that have any (step 4)."""
-    ends, variances, faces = [], [], []
-    for idx, side in ((left, 1.0), (right, -1.0)):
-        if len(idx):
-            end, var = _rail_end(np.sort(q[idx, 0]), max_gap)
-            ends.append(end)
-            variances.append(var)
-            faces.append(side * half)
-    if not ends:
-        return False, 0.0, 0.0, 0.0
-    if len(ends) == 2 and abs(ends[0] - ends[1]) > 3.0 * math.sqrt(variances[0] + variances[1]):
-        k = 0 if ends[0] >= ends[1] else 1  # one rail is cut short: trust the farther one (the paper's primary)
-        return True, ends[k], variances[k], faces[k]
-    w_sum = e_sum = v_sum = 0.0
-    for k in range(len(ends)):
-        w = 1.0 / variances[k]
-        w_sum += w
-        e_sum += w * ends[k]
-        v_sum += w * faces[k]
-    return True, e_sum / w_sum, 1.0 / w_sum, v_sum / w_sum
+def _next_beam_hits(mu, mv, psi, pu, pv, face, side, step, start, sweep, n_beams, full_circle, cos_max, range_min,
+                   range_max, dropout, dropout_gain):
+    """(u, p) of the next beams of a unit at (mu, mv) facing psi beyond the point (pu, pv) along the
+    line v = face of side ``side`` (+1: the corridor is below it, -1: above; `localizers.gr.beams`): u
+    the hits, p each beam's loss probability. The arrays stop before the first censored beam
+    (empty when the unit is on the face's far side), after NEXT_BEAMS beams, or once the product
+    of the p falls below TAIL: with incidence-dependent dropouts a single loss can be likely
+    (p ~ 0.2 at 70 deg), so several beams are followed before the end can be taken as seen."""
+    hits, losses = np.empty(NEXT_BEAMS), np.empty(NEXT_BEAMS)
+    lateral = face - mv
+    if lateral * side <= 0.0:
+        return hits[:0], losses[:0]
+    k0 = int(np.rint(((sweep * (math.atan2(pv - mv, pu - mu) - psi - start)) % (2.0 * math.pi)) / step))
+    direction = -int(sweep) if lateral > 0.0 else int(sweep)
+    found = 0
+    all_lost = 1.0
+    for i in range(1, NEXT_BEAMS + 1):
+        k = k0 + direction * i
+        if full_circle:
+            k = k % n_beams
+        elif k < 0 or k >= n_beams:
+            break
+        beta = psi + start + sweep * k * step
+        sin_b = math.sin(beta)
+        if lateral * sin_b <= 0.0:  # parallel to the line or away from it
+            break
+        t = lateral / sin_b
+        if abs(sin_b) < cos_max or t < range_min or t > range_max:
+            break
+        hits[found] = mu + t * math.cos(beta)
+        losses[found] = dropout + (1.0 - dropout) * (1.0 - math.exp(-dropout_gain * (1.0 / abs(sin_b) - 1.0)))
+        all_lost *= losses[found]
+        found += 1
+        if all_lost < TAIL:
+            break
+    return hits[:found], losses[:found]
+
+
+@_jit
+def _along_noise(mounts, pu, pv, half, beams):
+    """The largest along-rail standard deviation of the range noise of a point (pu, pv) on a face at
+    |v| = half, sigma(r, alpha) |cos beta|, over the units that could have measured it: on the
+    face's inner side, within ``max_incidence`` and the range limits (step 4)."""
+    worst = 0.0
+    for j in range(len(mounts)):
+        du, dv = pu - mounts[j, 0], pv - mounts[j, 1]
+        r = math.hypot(du, dv)
+        if r < beams.range_min or r > beams.range_max or (abs(mounts[j, 1]) >= half and mounts[j, 1] * pv > 0.0):
+            continue
+        cos_alpha = abs(dv) / r
+        if cos_alpha < beams.cos_max_incidence:
+            continue
+        sigma = (beams.range_sigma + beams.range_sigma_per_m * r) * (1.0 + beams.noise_gain * (1.0 / cos_alpha - 1.0))
+        worst = max(worst, sigma * abs(du) / r)
+    return worst
+
+
+@_jit
+def _far_end(q, left, right, half, length, max_gap, mounts, beams):
+    """(found, u of the rails' back end, variance, mean v, censored) from the rails' last points and
+    the beams (`BeamModel` ``beams``) that would have seen beyond them (step 4; ``mounts`` (J, 3) the
+    units in the rail frame)."""
+    sides = (left, right)
+    signs = (1.0, -1.0)
+    lasts = np.full(2, -1)
+    lower, upper = -np.inf, np.inf
+    for k in range(2):
+        idx = sides[k]
+        if len(idx) == 0:
+            continue
+        order = np.argsort(q[idx, 0])
+        first, last = _run(q[idx[order], 0], max_gap)
+        lasts[k] = idx[order[last]]
+        lower = max(lower, q[lasts[k], 0])
+        upper = min(upper, q[idx[order[first]], 0] + length)
+    if lower == -np.inf:
+        return False, 0.0, 0.0, 0.0, False
+    upper = max(upper, lower + _SIGMA_FLOOR)
+    hits = np.empty(2 * len(mounts) * NEXT_BEAMS)
+    log_keep = np.empty(len(hits))
+    count = 0
+    noise = face_sum = used_sum = 0.0
+    faces = used = 0
+    for k in range(2):
+        if lasts[k] < 0:
+            continue
+        pu, pv = q[lasts[k], 0], q[lasts[k], 1]
+        sigma = _along_noise(mounts, pu, pv, half, beams)
+        if pu == lower:
+            noise = sigma
+        rail_hits = np.empty(len(mounts) * NEXT_BEAMS)
+        rail_loss = np.empty(len(rail_hits))
+        n_rail = 0
+        cut = False
+        for j in range(len(mounts)):
+            h, p = _next_beam_hits(mounts[j, 0], mounts[j, 1], mounts[j, 2], pu, pv, signs[k] * half, signs[k],
+                                  beams.step, beams.start, beams.sweep, beams.n_beams, beams.full_circle,
+                                  beams.cos_max_incidence, beams.range_min, beams.range_max, beams.dropout,
+                                  beams.dropout_gain)
+            if len(h) and h[0] < lower - 3.0 * sigma:
+                cut = True  # a beam that would have hit short of the other rail's last point is missing
+            rail_hits[n_rail:n_rail + len(h)] = h
+            rail_loss[n_rail:n_rail + len(h)] = p
+            n_rail += len(h)
+        face_sum += signs[k] * half
+        faces += 1
+        if cut:
+            continue
+        used_sum += signs[k] * half
+        used += 1
+        for i in range(n_rail):
+            if rail_hits[i] > lower:
+                hits[count] = min(rail_hits[i], upper)
+                log_keep[count] = math.log(max(rail_loss[i], 1e-300))
+                count += 1
+    if count == 0:  # nothing could have seen past the last points: E is only bounded
+        seed = min(max(length / 2, lower), upper)
+        middle = (lower + upper) / 2
+        var = (upper - lower) ** 2 / 12 + (seed - middle) ** 2 + noise * noise
+        return True, seed, max(var, _SIGMA_FLOOR**2), face_sum / faces, True
+    order = np.argsort(hits[:count])
+    mass = m1 = m2 = 0.0
+    a, log_w = lower, 0.0
+    for i in range(count + 1):
+        b = hits[order[i]] if i < count else upper
+        w = math.exp(log_w) * (b - a)
+        mass += w
+        m1 += w * (a + b) / 2
+        m2 += w * (a * a + a * b + b * b) / 3
+        if i < count:
+            a, log_w = b, log_w + log_keep[order[i]]
+    mean = m1 / mass
+    var = m2 / mass - mean * mean + noise * noise
+    return True, mean, max(var, _SIGMA_FLOOR**2), used_sum / used, False
+
+
+@_jit
+def _mounts_in(mounts, x, y, yaw):
+    """(J, 3) mounts (x, y, yaw in frame R) in the frame at (x, y, yaw)."""
+    out = np.empty_like(mounts)
+    out[:, :2] = _to_frame(np.ascontiguousarray(mounts[:, :2]), x, y, yaw)
+    out[:, 2] = mounts[:, 2] - yaw
+    return out
 
 
 @_jit
@@ -359,14 +505,14 @@ def _covariance(yaw, var_v, var_yaw, var_u, k, lever):
     return rot @ local @ rot.T
 
 
-_FAILED = (False, 0.0, 0.0, 0.0, np.zeros((3, 3)), False, False, False, False, False, 0.0)
+_FAILED = (False, 0.0, 0.0, 0.0, np.zeros((3, 3)), False, False, False, False, False, 0.0, False)
 
 
 @_jit
 def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_off,
-            band, window, search, min_leg_points, max_gap):
+            band, window, search, min_leg_points, max_gap, beams):
     """Steps 1-4 from the pin pose (x, y, yaw): (ok, pin x, y, yaw, covariance, legs evidence,
-    left leg, right leg, left rail, right rail, sigma along)."""
+    left leg, right leg, left rail, right rail, sigma along, far end unseen)."""
     u_min, u_max = -half_l - search, 3 * half_l
     fx, fy, fyaw = _compose(x, y, yaw, -x_off, -y_off, 0.0)
     q = _to_frame(points, fx, fy, fyaw)
@@ -382,6 +528,7 @@ def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_of
     q = _to_frame(points, fx, fy, fyaw)
     legs, u_along, var_u, v_along, leg_l, leg_r = _mouth(q, half, half_l, leg_length, band, search, window,
                                                          min_leg_points)
+    unseen = False
     if legs:
         inner_left = _rail_points(q, half, band, u_along + band, u_max, 1.0)
         inner_right = _rail_points(q, half, band, u_along + band, u_max, -1.0)
@@ -398,29 +545,31 @@ def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_of
                 legs, u_along, var_u, v_along, leg_l, leg_r = again
         du = u_along + half_l
     else:
-        found, u_along, var_u, v_along = _far_end(q, _rail_points(q, half, band, u_min, u_max, 1.0),
-                                                  _rail_points(q, half, band, u_min, u_max, -1.0), half, max_gap)
+        found, u_along, var_u, v_along, censored = _far_end(
+            q, _rail_points(q, half, band, u_min, u_max, 1.0), _rail_points(q, half, band, u_min, u_max, -1.0),
+            half, 2 * half_l, max_gap, _mounts_in(beams.mounts, fx, fy, fyaw), beams)
         if not found:
             return _FAILED
         du = u_along - half_l
+        unseen = censored
     fx, fy, fyaw = _shifted(fx, fy, fyaw, 0.0, 0.0, du)
     lever = x_off - (u_mid - du)
     px, py, pyaw = _compose(fx, fy, fyaw, x_off, y_off, 0.0)
     cov = _covariance(fyaw, var_v, var_yaw, var_u, v_along - y_off, lever)
-    return True, px, py, pyaw, cov, legs, leg_l, leg_r, len(left) > 0, len(right) > 0, math.sqrt(var_u)
+    return True, px, py, pyaw, cov, legs, leg_l, leg_r, len(left) > 0, len(right) > 0, math.sqrt(var_u), unseen
 
 
 def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
     """(pin pose, covariance, info) refined from the faithful ``pose``, or None if the rails have no points
     (before or after the rail fit turns the frame)."""
-    (ok, x, y, yaw, cov, legs, leg_l, leg_r, rail_l, rail_r, sigma_along) = _refine(
+    (ok, x, y, yaw, cov, legs, leg_l, leg_r, rail_l, rail_r, sigma_along, unseen) = _refine(
         np.ascontiguousarray(points, dtype=float), pose.x, pose.y, pose.yaw, cart.rail_gap / 2,
         cart.rail_length / 2, cart.leg_length, cart.half_width, *cart.goal_offset, cfg.band, cfg.mouth_window,
-        cfg.mouth_search, cfg.min_leg_points, cfg.max_gap)
+        cfg.mouth_search, cfg.min_leg_points, cfg.max_gap, cfg.beams)
     if not ok:
         return None
     info = {"evidence": "legs" if legs else "far_ends",
             "legs": tuple(s for s, used in zip(_SIDES, (leg_l, leg_r), strict=True) if used),
             "rail_sides": tuple(s for s, used in zip(_SIDES, (rail_l, rail_r), strict=True) if used),
-            "sigma_along": sigma_along}
+            "sigma_along": sigma_along, "far_end_unseen": unseen}
     return Pose2D(x, y, yaw), cov, info
