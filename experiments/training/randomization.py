@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -70,7 +71,7 @@ class Range:
             if value <= 0:
                 raise ValueError(f"randomize {self.text}: start_distance must be > 0")
             return
-        spec = RobotSpec() if self.target == "robot" else LidarSpec()
+        spec: Any = RobotSpec() if self.target == "robot" else LidarSpec()
         replace(spec, **{self.field: int(value) if self.integral else value})
 
 

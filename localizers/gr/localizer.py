@@ -275,8 +275,8 @@ class GRLocalizer:
     def _pair_seeds(self, act: HFDResult, grid: PixelGrid) -> Seeds:
         """One seed per rail pair of ``act`` that the RANSAC fit accepts."""
         fits = [self._fit_pair(keys, grid) for keys in act.keys]
-        fitted = [k for k, fit in enumerate(fits) if fit is not None]
-        return Seeds.of("pair", [fits[k][0].as_array() for k in fitted], act.sides[fitted])
+        fitted = [(k, fit) for k, fit in enumerate(fits) if fit is not None]
+        return Seeds.of("pair", [fit[0].as_array() for _, fit in fitted], act.sides[[k for k, _ in fitted]])
 
     def _refined(self, pts: np.ndarray, pose: Pose2D):
         """(pose, covariance, info) of the two-pass refinement of a seed, or None without rail points."""
@@ -295,8 +295,8 @@ class GRLocalizer:
         seeds, debug = self._seeds(pts, prior)
         passed = np.flatnonzero(min_along_d2(seeds.poses, prior) <= self.gate)
         heads = merge(seeds.poses[passed], self.params.band)
-        found = [self._candidate(pts, seeds, passed[k], int(np.count_nonzero(heads == k))) for k in np.unique(heads)]
-        found = [c for c in found if c is not None]
+        made = [self._candidate(pts, seeds, passed[k], int(np.count_nonzero(heads == k))) for k in np.unique(heads)]
+        found = [c for c in made if c is not None]
         inliers = template_inliers(pts, [c.pose for c in found], self.cart, self.params.band)
         scored = [dataclasses.replace(c, inliers=int(n), d2=prior.mahalanobis2(c.pose))
                   for c, n in zip(found, inliers, strict=True)]
