@@ -15,13 +15,16 @@ from localizers.gr.sensor import sensor_params
 def test_default_lidar_derives_todays_constants():
     derived = sensor_params(LidarSpec())
     defaults = localizers.GRParams()
-    assert derived == {"votes": defaults.votes, "band": defaults.band, "lidar": LidarSpec()}
+    assert derived == {"votes": defaults.votes, "leg_votes": defaults.leg_votes, "band": defaults.band,
+                       "lidar": LidarSpec()}
 
 
-@pytest.mark.parametrize("n_beams, votes", [(360, 4), (1600, 20), (3200, 40), (100, 2)])
-def test_votes_scale_with_the_beam_density(n_beams, votes):
-    # 10 votes at 800 beams per turn; the points on a segment scale with the beams per radian
-    assert sensor_params(LidarSpec(n_beams=n_beams))["votes"] == votes
+@pytest.mark.parametrize("n_beams, votes, leg_votes", [(360, 4, 2), (1600, 20, 12), (3200, 40, 24), (100, 2, 2),
+                                                        (300, 3, 2), (1000, 12, 7)])
+def test_votes_scale_with_the_beam_density(n_beams, votes, leg_votes):
+    # 10 (leg pass: 6) votes at 800 beams per turn; the points on a segment scale with the beams per radian
+    derived = sensor_params(LidarSpec(n_beams=n_beams))
+    assert (derived["votes"], derived["leg_votes"]) == (votes, leg_votes)
 
 
 def test_band_holds_four_sigmas_of_range_noise_at_1_5_m():
