@@ -21,6 +21,8 @@ from controllers.filters import make_filter
 from dock_env.geometry import wrap_angle
 from dock_env.robot import odometry_displacement
 
+RAW = "raw"  # the belief name of the unfiltered stage (as filter=None), for forcing it where None means a default
+
 Pose = tuple[float, float, float]
 
 
@@ -78,6 +80,7 @@ class BeliefStage:
     def __init__(self, filter: str | None = None, lost_after: float = 1.0, **filter_params):
         if not (isinstance(lost_after, int | float) and math.isfinite(lost_after) and lost_after > 0):
             raise ValueError(f"BeliefStage.lost_after must be a number > 0, got {lost_after!r}")
+        filter = None if filter == RAW else filter
         self.filter_name, self.lost_after = filter, float(lost_after)
         self.filter = None if filter is None else make_filter(filter, **filter_params)
         self.pose: Pose | None = None

@@ -236,7 +236,8 @@ class LearnedController(BatchedController):
     observation, one (shape (7,) in 'estimate' mode) or a batch ((n, 7)); it keeps one feature
     state per batch slot. Actions are float32, finite, in [-1, 1]. ``filter`` picks the belief
     stage the features are computed from (None: the one the policy was trained on, its JSON's
-    ``belief``; raw if it records none). A residual policy (JSON ``residual``) adds its correction
+    ``belief``, raw if it records none; ``"raw"`` (`controllers.belief.RAW`): raw, whatever it was
+    trained on). A residual policy (JSON ``residual``) adds its correction
     to PID's command (`ResidualAction`).
 
     Bound to an env (``bind(env)``), its features are relative to that env's stop frame S, so a
@@ -249,7 +250,8 @@ class LearnedController(BatchedController):
         super().__init__()
         zip_path = policy_io.resolve_policy_path(algo, path)
         self.config = policy_io.read_config(zip_path, algo)
-        filter = filter or self.config.get("belief")  # None: the belief it was trained on (raw if none recorded)
+        # None: the belief it was trained on (raw if none recorded); belief.RAW forces raw on any policy
+        filter = None if filter == belief.RAW else filter or self.config.get("belief")
         self.algo, self.path, self.filter_name, self._filter_params = algo, zip_path, filter, filter_params
         residual, base = self.config.get("residual"), self.config.get("residual_base")
         self.residual = ResidualAction(residual, build(PIDParams, base, "PIDParams (residual_base)") if base

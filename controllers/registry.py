@@ -6,7 +6,8 @@
 
 A study names a controller with an optional belief filter as one label, ``NAME[+FILTER]``
 ("pid", "pid+ekf", "ppo+ukf"): `parse_label` splits it into the name and ``filter=`` (the filter
-names are `controllers.filters.FILTERS`).
+names are `controllers.filters.FILTERS`, plus ``raw``: "ppo+raw" runs a policy trained on EKF
+beliefs on raw ones; "pid+raw" is "pid").
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from controllers.belief import RAW
 from controllers.filters import FILTERS
 from controllers.pid import PIDDockingController, PIDParams
 from dock_env.factories import Registry
@@ -95,8 +97,8 @@ def parse_label(label: str) -> tuple[str, dict]:
                          f"(optionally +{'/+'.join(FILTERS)})")
     if not filter_name:
         return name, {}
-    if filter_name not in FILTERS:
-        raise ValueError(f"unknown filter {filter_name!r} in {label!r}; valid: {', '.join(FILTERS)}")
+    if filter_name not in (*FILTERS, RAW):
+        raise ValueError(f"unknown filter {filter_name!r} in {label!r}; valid: {', '.join((*FILTERS, RAW))}")
     return name, {"filter": filter_name}
 
 

@@ -159,6 +159,34 @@ def test_the_learned_policy_acts_on_a_filtered_belief(filter_name):
     assert not np.allclose(a.beliefs[:20], b.beliefs[:20], equal_nan=True)
 
 
+def test_raw_forces_the_raw_belief_on_a_policy_trained_on_ekf_beliefs(tmp_path):
+    """A copy of the shipped (raw-belief) policy whose JSON says it was trained on EKF beliefs acts
+    on the EKF by default; with ``filter="raw"`` (label ``ppo+raw``) it drives exactly like the
+    shipped policy, the same weights on the same raw belief."""
+    import json
+    import shutil
+
+    from controllers.policy_io import SHIPPED, config_path
+
+    shipped = SHIPPED["ppo"]
+    copy = tmp_path / "ekf_trained.zip"
+    shutil.copy(shipped, copy)
+    record = json.loads(config_path(shipped).read_text())
+    assert record.get("belief") is None  # the shipped policy was trained on raw beliefs
+    config_path(copy).write_text(json.dumps({**record, "belief": "ekf"}))
+    assert controllers.make("ppo", path=copy).filter_name == "ekf"
+    forced = controllers.make_from_label("ppo+raw", path=copy)
+    assert forced.filter_name is None and controllers.parse_label("pid+raw") == ("pid", {"filter": "raw"})
+    env = gym.make(dock_env.ENV_ID, scenario="SC", localizer="gr")
+    a = controllers.run_trial(env, controllers.make("ppo"), seed=0, start_offset=PAPER_START_OFFSETS[0])
+    b = controllers.run_trial(env, forced, seed=0, start_offset=PAPER_START_OFFSETS[0])
+    c = controllers.run_trial(env, controllers.make("ppo", path=copy), seed=0, start_offset=PAPER_START_OFFSETS[0])
+    np.testing.assert_array_equal(a.actions, b.actions)
+    assert not np.allclose(a.beliefs[:20], c.beliefs[:20], equal_nan=True)  # the EKF it was told it had
+    with pytest.raises(ValueError, match="raw"):
+        controllers.parse_label("pid+kalman")  # the error lists raw among the valid filters
+
+
 def test_belief_stage_raw_holds_by_odometry_and_is_lost_after_its_timeout():
     stage = controllers.BeliefStage(lost_after=0.3)
     stage.update((2.0, 0.0, 0.0), 0.0, 0.0, 0.1)
