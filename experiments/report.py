@@ -471,10 +471,13 @@ def _condition(doc: _Doc, results: Path, cond: str, summary: dict[str, Any], fig
     _success(doc, summary)
     _errors(doc, summary)
     _reduction(doc, summary)
-    _assumptions(doc, summary)
-    _anova(doc, summary)
-    _robust(doc, summary)
-    _simple(doc, summary)
+    if summary.get("pooled_tests_skipped"):
+        doc.p(f"Tests skipped: {summary['pooled_tests_skipped']}.")
+    else:
+        _assumptions(doc, summary)
+        _anova(doc, summary)
+        _robust(doc, summary)
+        _simple(doc, summary)
     doc.h(3, "Tests per scenario and method, ours beside the paper")
     _comparison(doc, [r for r in rows if not r["section"].startswith(HEADLINE_SECTIONS)])
     choices = summary.get("choices", {})

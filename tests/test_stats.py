@@ -334,3 +334,16 @@ def test_formats_and_display_names():
     assert [stats.display_name(m) for m in ("gr", "CL", "gr/pid+ekf", "gr_faithful", "mine")] == \
         ["GR", "CL", "GR with PID+EKF", "GR (as published)", "mine"]
     assert stats.format_rate({"success": 9, "n": 9}, {"low": 0.7009, "high": 1.0}) == "100 % (9/9), 95 % CI 70-100 %"
+
+
+def test_trials_of_several_variants_get_no_pooled_tests():
+    """The battery data split into two variants (as robustness families are) pools what the variants
+    change: no ANOVA, with the reason; one variant, or none, keeps Montgomery's tests."""
+    two = battery_trials().assign(variant=lambda d: np.where(d.index % 2 == 0, "coarse_lidar", "worn_drive"))
+    summary = stats.summarize(two)
+    assert summary["anova"] == {} and summary["verdict"] == {}
+    assert "2 variants (coarse_lidar, worn_drive)" in summary["pooled_tests_skipped"]
+    assert summary["success_rate"]  # the descriptive statistics stay
+    for one in (battery_trials(), battery_trials().assign(variant="worn_drive")):
+        kept = stats.summarize(one)
+        assert "pooled_tests_skipped" not in kept and set(kept["anova"]) == set(stats.ERROR_COLUMNS)

@@ -129,7 +129,10 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
     ``choices`` (the methods used) and ``paper`` (:func:`experiments.paper_reference.as_dict`).
 
     The ANOVA family is ``anova_methods``, by default ``method`` and ``baseline`` if both have trials,
-    else every method. ``absolute=True`` runs the assumption checks and the tests on |error| instead of
+    else every method. Trials of more than one ``variant`` (robustness families, sensitivity
+    settings) are pooled over what the variants change, so a method x scenario test on them means
+    nothing: the test sections stay empty and ``pooled_tests_skipped`` says why.
+    ``absolute=True`` runs the assumption checks and the tests on |error| instead of
     the signed error (the paper's analysis, and the default, uses the signed error).
     """
     df = analysis_frame(trials)
@@ -153,7 +156,11 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
         m_lab, b_lab = find_label(labs, method), find_label(labs, baseline)
         if m_lab is not None and b_lab is not None and m_lab != b_lab:
             anova_methods = [m_lab, b_lab]  # the compared pair (GR vs CL for the paper)
-    for err in ERROR_COLUMNS:
+    variants = sorted(set(df["variant"].fillna("").astype(str)) - {""}) if "variant" in df.columns else []
+    if len(variants) > 1:
+        out["pooled_tests_skipped"] = (f"the trials mix {len(variants)} variants ({', '.join(variants[:4])}"
+                                       f"{', ...' if len(variants) > 4 else ''}): no pooled method x scenario tests")
+    for err in ERROR_COLUMNS if len(variants) <= 1 else ():
         d = design(df, err, anova_methods, absolute)
         entries = {"assumptions": assumptions_from_design(d), "anova": anova_from_design(d, err),
                    "simple_effects": simple_from_design(d, err),
