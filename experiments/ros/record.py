@@ -42,10 +42,10 @@ from dock_env.env import CartDockEnv
 from dock_env.geometry import IDENTITY, compose, inverse
 from dock_env.localization_stage import scan_completed
 from dock_env.robot import odometry_displacement
-from experiments.io import manifest
-from experiments.protocol import trial_seed
 from experiments.ros import messages as m
 from experiments.ros.scans import LaserScanFrontEnd, scan_messages, to_ns
+from experiments.runner.provenance import manifest
+from experiments.runner.spec import trial_seed
 
 BASE, ODOM, MAP, CART = "base_link", "odom", "map", "cart"
 ESTIMATE_TOPIC, BELIEF_TOPIC, CMD_TOPIC, ODOM_TOPIC = "/cart/estimate", "/cart/belief", "/cmd_vel", "/odom"

@@ -50,9 +50,10 @@ from controllers.belief import BeliefStage
 from dock_env.geometry import Pose2D
 from dock_env.localization import CartEstimate, make_localizer, takes_lidar
 from dock_env.specs import CartSpec, LidarSpec
-from experiments.io import manifest, write_json
 from experiments.ros import messages as m
 from experiments.ros.scans import NS, Extrinsic, ScanMessage, lidar_spec_from_scans, merge_scans, yaw_quaternion
+from experiments.runner.files import write_json
+from experiments.runner.provenance import manifest
 
 ESTIMATE_TOPIC, BELIEF_TOPIC = "/replay/estimate", "/replay/belief"
 RESTART_GAP = 1.0  # s

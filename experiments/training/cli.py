@@ -8,7 +8,8 @@ from pathlib import Path
 
 from controllers.policy_io import ALGOS
 from dock_env.env import OBSERVATION_MODES
-from experiments.io import manifest, write_json
+from experiments.runner.files import write_json
+from experiments.runner.provenance import manifest
 from experiments.training.config import FEATURE_NETWORKS, TrainConfig
 from experiments.training.run import train
 from experiments.training.throughput import measure_throughput

@@ -11,7 +11,8 @@ import numpy as np
 from controllers.base import EnvBinding
 from controllers.learned import FEATURE_NAMES
 from controllers.policy_io import FEATURES_VERSION, write_policy
-from experiments.io import git_commit, manifest, write_json
+from experiments.runner.files import write_json
+from experiments.runner.provenance import git_commit, manifest
 from experiments.training.build import (
     build_model,
     build_vec_env,

@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from experiments.io import read_mapping_file
+from experiments.runner.files import read_mapping_file
 from experiments.training.config import TrainConfig
 
 FIXED_FIELDS = ("eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "vec_env")

@@ -14,7 +14,7 @@ eval_success_rate / eval_mean_reward, then by trial id (the first wins, in a run
 alike); the last evaluation, not the best one, so the winner is not the luckiest of many noisy
 evaluations. The policy written is the one that evaluation measured.
 
-Files in DIR (`experiments.io.OUTPUTS`):
+Files in DIR (`TUNE_OUTPUTS`):
 
 - ``tune.json``: the request (space, base config, metric) and, once done, the outcome (trials,
   errors, the best trial), the wall time and the package versions;
@@ -42,9 +42,12 @@ from pathlib import Path
 import pandas as pd
 
 from dock_env.atomic_files import write_atomic
-from experiments.io import clear_results, manifest, write_json
-from experiments.protocol import StudyInterrupted
-from experiments.ray_backend import ray_session
+from experiments.runner.backends.ray_tasks import ray_session
+from experiments.runner.files import write_json
+from experiments.runner.outputs import Output
+from experiments.runner.provenance import manifest
+from experiments.runner.run import StudyInterrupted
+from experiments.runner.store import clear_results
 from experiments.training.config import TrainConfig, train_config_record
 from experiments.training.tune_space import SearchSpace
 from experiments.training.tune_trial import METRICS, POLICY_STEM, run_trial
@@ -54,6 +57,12 @@ TUNE_JSON, TRIALS_TABLE, BEST_STEM = "tune.json", "tune_trials.csv", "best_polic
 EVAL_TIMESTEPS = "eval_timesteps"  # the table's name of a trial's timestep count at its last evaluation
 RANK_METRICS = ("eval_success_rate", "eval_mean_reward")  # --metric choices; the other breaks ties
 TUNE_HINT = "cartdock train --tune needs Ray Tune, which is not installed: pip install -e '.[ray]'"
+TUNE_OUTPUTS = (
+    Output(TUNE_JSON, "the search space, base config, metric, best trial, wall time"),
+    Output(TRIALS_TABLE, "one row per trial: its values, last metrics, rank"),
+    Output(f"{BEST_STEM}.*", "the best trial's policy (zip, JSON, VecNormalize pickle)"),
+    Output(EXPERIMENT, "Ray Tune's experiment (trial results, checkpoints; what a re-run restores)"),
+)
 
 
 def import_tune():
@@ -79,7 +88,7 @@ def _start(out: Path, request: dict, force: bool) -> None:
     recorded = out / TUNE_JSON
     if force:
         shutil.rmtree(out / EXPERIMENT, ignore_errors=True)
-        clear_results(out)
+        clear_results(out, TUNE_OUTPUTS)
     elif recorded.is_file():
         before = json.loads(recorded.read_text())
         if {k: before.get(k) for k in request} != json.loads(json.dumps(request)):

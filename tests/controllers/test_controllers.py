@@ -162,7 +162,8 @@ def test_pin_mode_without_the_odometry_phase_fails_at_the_stop_point():
 
 def test_gr_pid_docks_in_every_trial_of_the_paper_protocol(tmp_path):
     """Paper V-A with GR: 4 scenarios x 3 start poses x 3 repetitions, all within +-35 mm / +-4 deg."""
-    from experiments.protocol import build_trials, run_trials
+    from experiments.runner.conditions import build_trials
+    from experiments.runner.run import run_trials
 
     trials = run_trials(build_trials(localizers=["gr"]), tmp_path, jobs=2, progress=False)
     assert len(trials) == 36

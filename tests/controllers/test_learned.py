@@ -239,7 +239,7 @@ def test_curriculum_env_moves_starts_out_widens_offsets_and_unlocks_scenarios():
 def test_learned_table_wilson_interval_spread_time_and_path_length():
     import pandas as pd
 
-    from experiments.learned import learned_markdown, learned_table, path_lengths
+    from experiments.studies.learned.study import learned_markdown, learned_table, path_lengths
 
     rows = [{"trial_id": f"t{k}", "condition": "paper", "scenario": s, "localizer": "gr", "controller": c,
              "success": ok, "collided": False, "x_err_mm": x, "y_err_mm": 1.0, "yaw_err_deg": 0.1,
@@ -263,7 +263,7 @@ def test_learned_table_wilson_interval_spread_time_and_path_length():
 
 
 def test_a_trial_set_outside_the_table_is_refused():
-    from experiments.learned import learned_trials
+    from experiments.studies.learned.study import learned_trials
 
     with pytest.raises(ValueError, match="paper, hard, worn, robustness"):
         learned_trials(sets=["sensitivity"])
@@ -274,11 +274,11 @@ def test_a_trial_set_outside_the_table_is_refused():
 
 
 def test_the_robustness_set_gives_every_controller_the_suites_draws(tiny_ppo):
-    """The robustness set is the suite's trials (experiments.robustness.family_draws), the same for
+    """The robustness set is the suite's trials (experiments.studies.robustness.families.family_draws), the same for
     the baselines and every policy, with the navigation prior as `cartdock robustness` runs them."""
     from controllers.policy_io import SHIPPED
-    from experiments.learned import PolicyEntry, learned_trials
-    from experiments.robustness import QUICK_N, family_draws
+    from experiments.studies.learned.study import PolicyEntry, learned_trials
+    from experiments.studies.robustness.families import QUICK_N, family_draws
 
     families = ["wall_gap", "start_offset"]
     other = str(tiny_ppo[0] / "model.zip")
@@ -301,7 +301,7 @@ def test_the_robustness_set_gives_every_controller_the_suites_draws(tiny_ppo):
 
 
 def test_policies_are_parsed_into_unique_labels():
-    from experiments.learned import PolicyEntry, parse_policies
+    from experiments.studies.learned.study import PolicyEntry, parse_policies
 
     assert parse_policies([]) == [PolicyEntry("", None)]
     assert parse_policies(["shipped", "runs/a/model_200000_steps.zip", "fast=runs/b/model.zip"]) == [
@@ -322,7 +322,7 @@ def test_policies_are_parsed_into_unique_labels():
 
 
 def test_a_labelled_policy_is_its_own_method_in_ids_and_rows():
-    from experiments.protocol import TrialSpec
+    from experiments.runner.spec import TrialSpec
 
     spec = TrialSpec("paper", "SC", "gr", "ppo", 0, 0.05, 0.17, 1, 7, controller_path="run/model.zip",
                      policy_label="fast")
@@ -341,7 +341,7 @@ def test_a_residual_policys_base_pid_runs_alone_and_joins_the_comparison(tiny_pp
 
     from controllers.pid import PIDParams
     from controllers.policy_io import SHIPPED
-    from experiments.learned import PolicyEntry, learned_trials
+    from experiments.studies.learned.study import PolicyEntry, learned_trials
 
     shipped = SHIPPED["ppo"]
     recorded = json.loads(shipped.with_suffix(".json").read_text())
@@ -364,7 +364,7 @@ def test_a_residual_policys_base_pid_runs_alone_and_joins_the_comparison(tiny_pp
 def test_the_robustness_set_is_broken_down_by_family():
     import pandas as pd
 
-    from experiments.learned import learned_markdown, learned_table
+    from experiments.studies.learned.study import learned_markdown, learned_table
 
     rows = [{"trial_id": f"r{k}", "condition": "robustness", "scenario": "DC", "localizer": "gr", "controller": "ppo",
              "variant": family, "success": ok, "collided": False, "x_err_mm": 1.0, "y_err_mm": 0.5,
@@ -391,7 +391,8 @@ def test_cartdock_learned_quick_writes_the_comparison(tmp_path):
 @pytest.mark.slow
 def test_the_shipped_policy_docks_in_at_least_99_percent_of_the_paper_protocol_with_gr():
     """Issue target: >= 99 % of the 36 paper-protocol trials with GR (all 36), as `cartdock learned` runs them."""
-    from experiments.protocol import build_trials, run_one
+    from experiments.runner.conditions import build_trials
+    from experiments.runner.trial import run_one
 
     specs = build_trials(localizers=("gr",), controllers_=("ppo",))
     assert len(specs) == 36

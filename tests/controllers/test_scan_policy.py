@@ -160,7 +160,7 @@ def test_bad_scan_policy_input_gives_clear_errors(tiny_scan_ppo):
 
 
 def test_learned_trials_pair_a_scan_policy_with_the_shipped_one_and_the_baselines(tiny_scan_ppo):
-    from experiments.learned import learned_trials, parse_policies
+    from experiments.studies.learned.study import learned_trials, parse_policies
 
     path = str(tiny_scan_ppo / "model.zip")
     by_set = learned_trials(localizers=("gr",), baselines=("pid",), quick=True, sets=("paper", "hard"),
@@ -185,8 +185,8 @@ def test_cartdock_learned_runs_a_scan_policy_on_its_scan_observation(tiny_scan_p
     import pandas as pd
 
     from experiments.cli import main
-    from experiments.learned import learned_trials, parse_policies
-    from experiments.protocol import make_env
+    from experiments.runner.conditions import make_env
+    from experiments.studies.learned.study import learned_trials, parse_policies
 
     model, out = tiny_scan_ppo / "model.zip", tmp_path / "study"
     assert main(["learned", "--quick", "--set", "paper", "--localizer", "gr", "--policy", f"scan={model}",

@@ -89,7 +89,7 @@ def test_the_lateral_bound_follows_the_cart():
 
 
 def test_every_protocol_start_is_within_the_bounds():
-    from experiments.protocol import HARD_OFFSET_LIMITS
+    from experiments.runner.conditions import HARD_OFFSET_LIMITS
 
     y_max, yaw_max = HARD_OFFSET_LIMITS
     assert y_max <= CartSpec().half_width and yaw_max < MAX_START_YAW

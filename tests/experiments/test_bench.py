@@ -1,7 +1,7 @@
 import gymnasium as gym
 
 import dock_env  # noqa: F401
-from experiments.bench import format_bench, steps_per_second
+from experiments.tools.bench import format_bench, steps_per_second
 
 
 def test_steps_per_second_reports_a_median_within_its_range():
@@ -13,7 +13,7 @@ def test_steps_per_second_reports_a_median_within_its_range():
 
 
 def test_the_sweep_bench_table_shows_both_backends_and_the_estimate():
-    from experiments.sweep_bench import NODE_COUNTS, format_sweep_bench, sample_trials
+    from experiments.tools.sweep_bench import NODE_COUNTS, format_sweep_bench, sample_trials
 
     specs = sample_trials(16)
     assert len(specs) == 16 and len({(s.localizer, s.controller) for s in specs}) > 1

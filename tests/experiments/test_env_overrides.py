@@ -6,8 +6,10 @@ import pytest
 
 from dock_env.lidar_presets import lidar_preset, mount_preset
 from dock_env.specs import RobotSpec
-from experiments import env_overrides
-from experiments.protocol import TrialSpec, make_env, run_one
+from experiments.runner import env_overrides
+from experiments.runner.conditions import make_env
+from experiments.runner.spec import TrialSpec
+from experiments.runner.trial import run_one
 
 
 def _spec(**kw) -> TrialSpec:

@@ -14,9 +14,9 @@ from scipy.stats import norm
 from dock_env import CartSpec, Pose2D, RobotSpec, TaskSpec
 from dock_env.render import COLOURS, SceneView, format_signed, heading_label, robot_outline
 from dock_env.scenarios import build_scene
-from experiments import figures
-from experiments.filter_study import plot_filter_study
-from experiments.snapshots import estimate_verdict, recognition_figure
+from experiments.reporting import figures
+from experiments.reporting.snapshots import estimate_verdict, recognition_figure
+from experiments.studies.filters import plot_filter_study
 
 SCENARIOS = ("SC", "SW", "DC", "TW")
 

@@ -1,4 +1,4 @@
-"""experiments.figures and experiments.report: PNGs written, report self-contained, writes atomic."""
+"""experiments.reporting.figures and experiments.reporting.report: PNGs written, report self-contained, writes atomic."""
 
 import json
 import os
@@ -10,7 +10,8 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
-from experiments import figures, report, stats
+from experiments.analysis import stats
+from experiments.reporting import figures, report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SCENARIOS = ("SC", "SW", "DC", "TW")

@@ -2,7 +2,7 @@
 import pandas as pd
 import pytest
 
-from experiments.filter_study import filter_table, format_filter_table, plot_filter_study
+from experiments.studies.filters import filter_table, format_filter_table, plot_filter_study
 
 
 def _trials():

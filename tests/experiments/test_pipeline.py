@@ -16,7 +16,7 @@ from controllers.base import EnvBinding
 from dock_env import PAPER_START_OFFSETS, CartEstimate, LocalizationStage, Pose2D, RobotSpec, TaskSpec, compose, inverse
 from experiments.cli import main as cartdock
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _imported_modules(path: Path) -> set[str]:

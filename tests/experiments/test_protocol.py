@@ -10,8 +10,10 @@ import pandas as pd
 import pytest
 
 from experiments import cli
-from experiments.paper import run_paper
-from experiments.protocol import build_trials, run_trials, trial_seed
+from experiments.runner.conditions import build_trials
+from experiments.runner.run import run_trials
+from experiments.runner.spec import trial_seed
+from experiments.studies.paper import run_paper
 
 TIMING = ["loc_ms_median"]  # wall-clock time: the only column allowed to differ between runs
 
@@ -56,7 +58,7 @@ def test_resume_skips_finished_trials(tmp_path, monkeypatch):
     run_trials(specs[:5], tmp_path, progress=False)
     first = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "trials").iterdir()}
     ran = []
-    import experiments.protocol as protocol
+    import experiments.runner.trial as protocol
 
     real = protocol.run_one
     monkeypatch.setattr(protocol, "run_one", lambda spec: ran.append(spec.trial_id) or real(spec))
@@ -67,7 +69,7 @@ def test_resume_skips_finished_trials(tmp_path, monkeypatch):
 
 
 def test_a_run_killed_midway_leaves_no_corrupt_file_and_resumes(tmp_path):
-    code = ("from experiments.protocol import build_trials, run_trials\n"
+    code = ("from experiments.runner.trial import build_trials, run_trials\n"
             f"run_trials(build_trials(localizers=['oracle'], controllers_=['pid'], reps=6), r'{tmp_path}', "
             "progress=False)\n")
     proc = subprocess.Popen([sys.executable, "-c", code])
@@ -129,7 +131,7 @@ def test_bad_protocol_arguments_raise_value_error(tmp_path):
 
 
 def test_a_learned_controllers_policy_path_reaches_the_trial():
-    from experiments.protocol import run_one
+    from experiments.runner.trial import run_one
 
     spec = build_trials(localizers=["oracle"], controllers_=["ppo"], reps=1,
                         controller_paths={"ppo": "/no/such/policy.zip"})[0]
@@ -141,7 +143,7 @@ def test_a_learned_controllers_policy_path_reaches_the_trial():
 def test_a_pool_of_learned_trials_runs_after_the_parent_used_torch_threads(tmp_path):
     """Forked workers inheriting a parent's torch thread pool once hung at their first policy step."""
     code = ("import torch; torch.set_num_threads(2); (torch.ones(400, 400) @ torch.ones(400, 400)).sum(); "
-            "from experiments.protocol import build_trials, run_trials; "
+            "from experiments.runner.trial import build_trials, run_trials; "
             "specs = build_trials(localizers=['oracle'], controllers_=['ppo'], scenarios=['SC', 'DC'], reps=2, "
             "starts=1); "
             f"print(int(run_trials(specs, {str(tmp_path)!r}, jobs=2, progress=False)['success'].sum()))")

@@ -12,11 +12,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments import cli, ray_backend
-from experiments.protocol import run_trials
-from experiments.sweep import grid_from_dict
+from experiments import cli
+from experiments.runner.backends import ray_tasks as ray_backend
+from experiments.runner.run import run_trials
+from experiments.studies.sweep.grid import grid_from_dict
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 GRID = {"methods": ["gr/pid", "cl/pid"], "scenarios": ["SC", "DC"], "start_y_mm": [-80, 80], "start_yaw_deg": [-8, 8],
         "start_distance_m": [1.2]}
 WALL_CLOCK = ["loc_ms_median"]  # the one column that is measured, not simulated

@@ -1,4 +1,4 @@
-"""The realism study (experiments.realism_study, ``cartdock realism``)."""
+"""The realism study (experiments.studies.realism, ``cartdock realism``)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,10 @@ import pytest
 
 from dock_env.realism import PROFILES
 from experiments import cli
-from experiments.protocol import build_trials, run_trials
-from experiments.realism_study import (
+from experiments.reporting.report import FIGURE_CAPTIONS
+from experiments.runner.conditions import build_trials
+from experiments.runner.run import run_trials
+from experiments.studies.realism import (
     DESKEW_PROFILES,
     REALISM_CONTROLLERS,
     REALISM_LOCALIZERS,
@@ -18,7 +20,6 @@ from experiments.realism_study import (
     realism_trials,
     variants,
 )
-from experiments.report import FIGURE_CAPTIONS
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""experiments.report: the layout a reader meets (title, headline, figures, caveat, manifest) and bad inputs."""
+"""experiments.reporting.report: the layout a reader meets (title, headline, figures, caveat, manifest) and bad inputs."""
 
 import json
 import re
@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 from matplotlib.image import imsave
 
-from experiments import figures, report, stats
+from experiments.analysis import stats
+from experiments.reporting import figures, report
 
 SCENARIOS = ("SC", "SW", "DC", "TW")
 

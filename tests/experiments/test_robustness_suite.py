@@ -8,9 +8,12 @@ import pandas as pd
 import pytest
 
 from dock_env.specs import CartSpec, TaskSpec
-from experiments import robustness, robustness_summary
 from experiments.cli import main
-from experiments.protocol import TrialSpec, make_env, run_trials
+from experiments.runner.conditions import make_env
+from experiments.runner.run import run_trials
+from experiments.runner.spec import TrialSpec
+from experiments.studies.robustness import families as robustness
+from experiments.studies.robustness import summary as robustness_summary
 
 FAST = ("oracle/pid",)  # a method that needs no localizer time, for checks of the machinery
 

@@ -12,12 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from experiments import cli, report
-from experiments.io import OUTPUTS, clear_results, written_outputs
-from experiments.paper import run_paper
-from experiments.protocol import build_trials, pending_trials, run_trials
+from experiments import cli
+from experiments.reporting import report
+from experiments.runner.conditions import build_trials
+from experiments.runner.run import run_trials
+from experiments.runner.store import clear_results, pending_trials, written_outputs
+from experiments.studies.paper import run_paper
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SAVED_LINE = re.compile(r"^(\d+)/(\d+) trials saved in (.+); re-run the same command to resume$")
 
 

@@ -10,12 +10,17 @@ import pandas as pd
 import pytest
 
 from experiments import cli
-from experiments.io import SENSITIVITY_CSV, SENSITIVITY_JSON, SENSITIVITY_MD
-from experiments.outcomes import outcome_table
-from experiments.paper_claims import claims
-from experiments.protocol import make_env
-from experiments.sensitivity_axes import AXES, setting, setting_trials, study_settings
-from experiments.sensitivity_study import label_settings, sensitivity_table
+from experiments.analysis.claims import claims
+from experiments.analysis.outcomes import outcome_table
+from experiments.runner.conditions import make_env
+from experiments.studies.sensitivity.axes import AXES, setting, setting_trials, study_settings
+from experiments.studies.sensitivity.study import (
+    SENSITIVITY_CSV,
+    SENSITIVITY_JSON,
+    SENSITIVITY_MD,
+    label_settings,
+    sensitivity_table,
+)
 
 
 def _env(**values):

@@ -1,4 +1,4 @@
-"""experiments.stats against a published worked example, independent computations and hand cases."""
+"""experiments.analysis.stats against a published worked example, independent computations and hand cases."""
 
 import gc
 import itertools
@@ -10,7 +10,7 @@ import pytest
 from scipy import stats as sps
 from statsmodels.stats.multitest import multipletests
 
-from experiments import stats
+from experiments.analysis import stats
 
 # Montgomery, Design and Analysis of Experiments, Example 5.1 (battery design): life in hours for
 # three plate materials at 15, 70 and 125 F, n = 4 per cell. Published ANOVA (Table 5.5):

@@ -1,4 +1,4 @@
-"""experiments.stats.robust against closed forms, scipy on the same data, and the ART's known properties."""
+"""experiments.analysis.stats.robust against closed forms, scipy on the same data, and the ART's known properties."""
 
 import itertools
 
@@ -7,9 +7,9 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from experiments import stats
-from experiments.stats.inference import design
-from experiments.stats.schema import analysis_frame
+from experiments.analysis import stats
+from experiments.analysis.stats.inference import design
+from experiments.analysis.stats.schema import analysis_frame
 
 
 def trials_from(cells: dict) -> pd.DataFrame:

@@ -7,10 +7,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments import cli, report
-from experiments.envelope import FIGURES, docking_region
-from experiments.protocol import TrialSpec, run_one
-from experiments.sweep import DEFAULT_GRID, QUICK_GRID, grid_from_dict, load_grid
+from experiments import cli
+from experiments.reporting import report
+from experiments.runner.spec import TrialSpec
+from experiments.runner.trial import run_one
+from experiments.studies.sweep.envelope import FIGURES, docking_region
+from experiments.studies.sweep.grid import DEFAULT_GRID, QUICK_GRID, grid_from_dict, load_grid
 
 TINY = {"methods": ["gr/pid", "oracle/pid"], "scenarios": ["SC"], "start_y_mm": [-50, 50], "start_yaw_deg": [0],
         "start_distance_m": [1.0, 1.36]}

@@ -15,7 +15,7 @@ import pytest
 
 import controllers
 from experiments import cli
-from experiments.protocol import StudyInterrupted
+from experiments.runner.run import StudyInterrupted
 from experiments.training import TrainConfig, train
 from experiments.training.tune_space import DEFAULT_SPACE, FIXED_FIELDS, load_space, space_from_dict
 from experiments.training.tune_sweep import TUNE_HINT, run_tune

@@ -7,7 +7,7 @@ import pytest
 
 from dock_env.lidar_presets import lidar_preset
 from dock_env.specs import CartSpec, LidarSpec
-from experiments.x_budget import (
+from experiments.tools.x_budget import (
     face_geometry,
     far_end_budget,
     lidars_in_rail_frame,
@@ -60,7 +60,7 @@ def test_budget_of_a_symmetric_approach_is_half_the_far_end_spacing_of_the_cross
 
 
 def test_the_figure_command_refuses_a_bad_seed_count(capsys):
-    from experiments.x_budget import main
+    from experiments.tools.x_budget import main
 
     with pytest.raises(SystemExit):
         main(["--seeds", "0"])

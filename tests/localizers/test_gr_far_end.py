@@ -171,8 +171,8 @@ FAILED_ON_MAIN = [("coarse_lidar", 5), ("coarse_lidar", 6), ("rotating_lidar", 0
 
 
 def test_robustness_trials_that_stopped_short_on_main_now_dock(tmp_path):
-    from experiments import robustness
-    from experiments.protocol import run_trials
+    from experiments.runner.run import run_trials
+    from experiments.studies.robustness import families as robustness
 
     specs = [robustness.suite_trials([family], ["gr/pid"], k + 1)[k] for family, k in FAILED_ON_MAIN]
     trials = run_trials(specs, tmp_path, progress=False)

@@ -17,8 +17,8 @@ import localizers
 from dock_env.clearance import convex_overlap, footprint
 from dock_env.geometry import Pose2D, wrap_angle
 from dock_env.specs import CartSpec
-from experiments import robustness
-from experiments.protocol import run_trials
+from experiments.runner.run import run_trials
+from experiments.studies.robustness import families as robustness
 from localizers.gr.refine import refine
 from localizers.robustness import navigation_prior, outcome, pose_error
 from localizers.scans import ScanSimulator

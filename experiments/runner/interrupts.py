@@ -1,0 +1,61 @@
+"""Ctrl-C (SIGINT) as a request the runner acts on at a safe point (`SigintGuard`), and SIGINT
+kept from worker processes while they start (`sigint_blocked`)."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from typing import Any
+
+
+class SigintGuard:
+    """Turn SIGINT into a request the runner acts on at a safe point.
+
+    While active (in the main thread), SIGINT sets ``requested``. With ``immediate`` it also raises
+    KeyboardInterrupt at once, except inside ``deferred()`` (saving a trial), where it is raised on
+    leaving. Elsewhere (another thread) signals keep their handlers and only KeyboardInterrupt counts.
+    """
+
+    def __init__(self, immediate: bool):
+        self.immediate, self.requested, self._deferring = immediate, False, False
+        self._previous: Any = None  # the SIGINT handler to restore
+
+    def _handle(self, signum, frame) -> None:
+        self.requested = True
+        if self.immediate and not self._deferring:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> SigintGuard:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+    @contextlib.contextmanager
+    def deferred(self):
+        self._deferring = True
+        try:
+            yield
+        finally:
+            self._deferring = False
+        if self.requested:
+            raise KeyboardInterrupt
+
+
+
+@contextlib.contextmanager
+def sigint_blocked():
+    """Block SIGINT while workers are forked, so none starts before its initializer ignores it;
+    a SIGINT meanwhile reaches the driver when this ends."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: nothing to block
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)

@@ -1,0 +1,108 @@
+"""Benchmarks: env steps per second and localizer time per scan, each beside a reference run
+measured in the same process (Gymnasium's CartPole-v1, and highway-env's parking-v0 when it is
+installed: ``pip install highway-env``), so numbers from a loaded machine stay comparable.
+The scan-observation cases run the default lidars (instantaneous scans) and the "paper" sensor
+profile (rotating units with per-beam timing and every sensor effect on, `dock_env.lidar_presets`)."""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import dock_env
+from dock_env.lidar_presets import sensor_profile
+from experiments.runner.files import write_json
+from experiments.runner.provenance import manifest
+
+ENV_CASES: dict[str, dict] = {
+    "estimate+oracle": {"observation": "estimate", "localizer": "oracle"},
+    "scan": {"observation": "scan", "localizer": None},
+    "scan, paper sensors": {"observation": "scan", "localizer": None, "lidar": sensor_profile("paper")},
+    "estimate+gr": {"observation": "estimate", "localizer": "gr"},
+    "estimate+cl": {"observation": "estimate", "localizer": "cl"},
+}
+
+
+def steps_per_second(make, n_steps: int, repeats: int, seed: int = 0) -> dict:
+    """Median and spread of steps/s over ``repeats`` runs of ``n_steps`` random actions."""
+    env = make()
+    rates = []
+    for r in range(repeats):
+        rng = np.random.default_rng(seed + r)
+        actions: np.ndarray
+        if isinstance(env.action_space, gym.spaces.Box):
+            actions = rng.uniform(-1, 1, (n_steps, *env.action_space.shape)).astype(np.float32)
+            actions[:, 0] = np.abs(actions[:, 0])  # mostly forward: CartDock episodes reach the cart
+        else:
+            actions = rng.integers(0, env.action_space.n, n_steps)
+        env.reset(seed=seed + r)
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        rates.append(n_steps / (time.perf_counter() - start))
+    env.close()
+    return {"median": float(np.median(rates)), "min": float(np.min(rates)), "max": float(np.max(rates)),
+            "repeats": repeats, "steps": n_steps}
+
+
+def _highway_parking():
+    import highway_env
+
+    gym.register_envs(highway_env)
+    return gym.make("parking-v0")
+
+
+def bench_envs(n_steps: int = 2000, repeats: int = 5, scenario: str = "DC") -> dict:
+    results: dict = {"reference": {"CartPole-v1": steps_per_second(lambda: gym.make("CartPole-v1"), n_steps, repeats)}}
+    if importlib.util.find_spec("highway_env") is not None:
+        results["reference"]["highway-env parking-v0"] = steps_per_second(_highway_parking, max(n_steps // 10, 50),
+                                                                          repeats)
+    else:
+        results["reference"]["highway-env parking-v0"] = "not installed (pip install highway-env)"
+    loc_available = importlib.util.find_spec("localizers.registry") is not None
+    for name, kwargs in ENV_CASES.items():
+        if kwargs["localizer"] in ("gr", "cl") and not loc_available:
+            continue
+        results[f"{dock_env.ENV_ID} {scenario} {name}"] = steps_per_second(
+            lambda kw=kwargs: gym.make(dock_env.ENV_ID, scenario=scenario, **kw), n_steps, repeats)
+    parking: dict | str = results["reference"]["highway-env parking-v0"]
+    if isinstance(parking, dict):
+        for key, value in list(results.items()):
+            if key.startswith("CartDock"):
+                value["ratio_to_parking_v0"] = value["median"] / parking["median"]
+    return results
+
+
+def run_bench(out: str | Path, quick: bool = False) -> dict:
+    """Gather env and localizer benchmarks into ``out/bench.json``."""
+    n_steps, repeats = (300, 3) if quick else (2000, 5)
+    results = {"env_steps_per_s": bench_envs(n_steps, repeats)}
+    if importlib.util.find_spec("localizers.bench") is not None:
+        from localizers.bench import bench_localizers
+
+        results["localizer_ms_per_scan"] = bench_localizers(repeats=20 if quick else 200)
+    write_json(Path(out) / "bench.json", manifest(quick=quick, **results))
+    return results
+
+
+def format_bench(results: dict) -> str:
+    lines = ["env steps per second (median over repeats):"]
+    envs = results["env_steps_per_s"]
+    for name, value in envs.get("reference", {}).items():
+        lines.append(f"  {name:<44} " + (f"{value['median']:>10.0f}" if isinstance(value, dict) else value))
+    for name, value in envs.items():
+        if name != "reference":
+            ratio = value.get("ratio_to_parking_v0")
+            lines.append(f"  {name:<44} {value['median']:>10.0f}" + (f"   x{ratio:.1f} parking-v0" if ratio else ""))
+    if "localizer_ms_per_scan" in results:
+        from localizers.bench import format_table
+
+        lines.append(format_table(results["localizer_ms_per_scan"]))
+    return "\n".join(lines)
+

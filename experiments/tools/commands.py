@@ -1,0 +1,161 @@
+"""The command line's tools (every ``cartdock`` command that is not a study): each an object with
+``add_arguments(parser)`` and ``run(args) -> exit status``, the heavy modules imported in ``run``
+(or, for options whose choices come from them, in ``add_arguments``), so the table in
+`experiments.cli` costs nothing to read."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+from pathlib import Path
+
+from experiments.studies.base import controller_label, localizer_name, positive_int
+
+
+def _scenario_names() -> tuple[str, ...]:
+    import dock_env
+
+    return tuple(dock_env.SCENARIOS)
+
+
+class Demo:
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", default="results/demo", metavar="DIR", help="writes DIR/demo.png, demo.gif, demo.json")
+        parser.add_argument("--scenario", default="DC", choices=_scenario_names(),
+                            help="scenario (paper Fig. 1/9; random: a seeded cluttered scene)")
+        parser.add_argument("--localizer", default="oracle", type=localizer_name,
+                            help="a registered localizer name (oracle: the truth plus noise)")
+        parser.add_argument("--seed", type=int, default=0, help="episode seed (scene, sensor noise, odometry drift)")
+        parser.add_argument("--start-y-mm", type=float, default=50.0, help="lateral start offset, mm")
+        parser.add_argument("--start-yaw-deg", type=float, default=10.0, help="yaw start offset, degrees")
+
+    def run(self, args: argparse.Namespace) -> int:
+        from experiments.tools.demo import run_demo
+
+        summary = run_demo(args.out, scenario=args.scenario, localizer=args.localizer, seed=args.seed,
+                           start_offset=(args.start_y_mm / 1000, math.radians(args.start_yaw_deg)))
+        verdict = "docked" if summary["success"] else "FAILED"
+        print(f"{verdict} in {summary['steps']} steps: x_err {summary['x_err_mm']:+.1f} mm, "
+              f"y_err {summary['y_err_mm']:+.1f} mm, yaw_err {summary['yaw_err_deg']:+.2f} deg")
+        print(f"wrote {args.out}/demo.png, demo.gif, demo.json")
+        return 0 if summary["success"] else 1
+
+
+def _needs_rosbags(command: str) -> None:
+    """ValueError with the install hint when the optional ``rosbags`` package is missing."""
+    if importlib.util.find_spec("rosbags") is None:
+        raise ValueError(f"cartdock {command} needs the rosbags package: pip install 'cartdock[ros]'")
+
+
+class Record:
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", required=True, metavar="BAG", help="the bag directory to write (must not exist)")
+        parser.add_argument("--scenario", default="SC", choices=_scenario_names(), help="scenario")
+        parser.add_argument("--localizer", default="gr", type=localizer_name, help="a registered localizer name")
+        parser.add_argument("--controller", default="pid", type=controller_label, metavar="NAME[+FILTER]",
+                            help="the controller, e.g. pid, pid+ekf, ppo")
+        parser.add_argument("--episodes", type=positive_int, default=1,
+                            help="episodes, the paper's three start poses in turn")
+        parser.add_argument("--seed", type=int, default=0, help="base seed (episodes are seeded as in cartdock paper)")
+
+    def run(self, args: argparse.Namespace) -> int:
+        _needs_rosbags("record")
+        from experiments.ros.record import record
+
+        summary = record(args.out, scenario=args.scenario, localizer=args.localizer, controller=args.controller,
+                         episodes=args.episodes, seed=args.seed)
+        docked = sum(run["success"] for run in summary["episodes"])
+        print(f"recorded {len(summary['episodes'])} episodes ({docked} docked, {summary['steps']} steps, "
+              f"{summary['messages']} messages, {summary['bytes'] / 1e6:.1f} MB) in {summary['wall_s']:.1f} s")
+        print(f"wrote {args.out}")
+        return 0
+
+
+class Replay:
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        from dock_env.lidar_presets import LIDAR_PRESETS
+
+        parser.add_argument("bag", metavar="BAG", help="a ROS 2 bag directory (sqlite3 or MCAP) or a ROS 1 .bag file")
+        parser.add_argument("--out", required=True, metavar="DIR", help="results folder")
+        parser.add_argument("--localizer", default="gr", type=localizer_name, help="a registered scan localizer")
+        parser.add_argument("--filter", default=None, choices=("ekf", "ukf"), help="belief filter (default: raw belief)")
+        parser.add_argument("--scan-topics", default=None, metavar="T1,T2",
+                            help="LaserScan topics to merge (default: every LaserScan topic)")
+        parser.add_argument("--frame", default="base_link", help="the robot frame the scans are merged into")
+        parser.add_argument("--extrinsic", action="append", default=[], metavar="FRAME=x,y,yaw",
+                            help="a laser frame's pose in --frame (m, m, rad), instead of /tf_static (repeatable)")
+        parser.add_argument("--odom", default="/odom", metavar="TOPIC", help="nav_msgs/Odometry topic")
+        parser.add_argument("--no-deskew", action="store_true", help="do not de-skew rotating scans by odometry")
+        parser.add_argument("--lidar-noise", default=None, metavar="PRESET", choices=sorted(LIDAR_PRESETS),
+                            help="the units' range noise, dropout and incidence limit, which a LaserScan does not "
+                                 "carry, from this lidar preset (default: CartDock's default lidar's); the beams and "
+                                 "mounts are read from the bag")
+
+    def run(self, args: argparse.Namespace) -> int:
+        _needs_rosbags("replay")
+        from dock_env.lidar_presets import lidar_preset
+        from experiments.ros.replay import replay
+
+        topics = [t for t in args.scan_topics.split(",") if t] if args.scan_topics else None
+        noise = lidar_preset(args.lidar_noise) if args.lidar_noise else None
+        summary = replay(args.bag, args.out, localizer=args.localizer, filter=args.filter, scan_topics=topics,
+                         frame=args.frame, extrinsics=args.extrinsic, deskew=not args.no_deskew,
+                         odom_topic=args.odom, lidar=noise)
+        print(f"replayed {summary['scans']} scans from {', '.join(summary['scan_topics'])}: {summary['estimates']} "
+              f"estimates, {summary['beliefs']} beliefs, {summary['scans_per_s']:.0f} scans/s")
+        print(f"wrote {args.out}/: estimates.csv, {'beliefs.csv, ' if summary['beliefs'] else ''}replay.png, "
+              "replay.json, bag/")
+        return 0
+
+
+class Train:
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        from experiments.training import add_train_arguments
+
+        add_train_arguments(parser)
+
+    def run(self, args: argparse.Namespace) -> int:
+        from experiments.training import main_train
+
+        return main_train(args)
+
+
+class Report:
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("dir", metavar="DIR", help="a study's results folder; writes DIR/report.html and "
+                                                       "DIR/report.md")
+
+    def run(self, args: argparse.Namespace) -> int:
+        from experiments import studies
+        from experiments.reporting.report import write_report
+
+        print(f"wrote {write_report(args.dir, studies.of_folder(args.dir))}")
+        return 0
+
+
+class Bench:
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--out", default="results/bench", metavar="DIR", help="writes DIR/bench.json")
+        parser.add_argument("--quick", action="store_true", help="fewer steps and repeats (a smoke test)")
+        parser.add_argument("--sweep", action="store_true",
+                            help="instead: sweep trials/s on the local pool and on Ray (2 workers each) and Ray's "
+                                 "start-up cost; writes DIR/bench_sweep.json")
+
+    def run(self, args: argparse.Namespace) -> int:
+        from experiments.runner.files import write_json
+        from experiments.runner.provenance import manifest
+
+        if args.sweep:
+            from experiments.tools.sweep_bench import bench_sweep, format_sweep_bench
+
+            result = bench_sweep(n_trials=12 if args.quick else 32)
+            write_json(Path(args.out) / "bench_sweep.json", manifest(quick=args.quick, sweep=result))
+            print(format_sweep_bench(result))
+            print(f"wrote {args.out}/bench_sweep.json")
+            return 0
+        from experiments.tools.bench import format_bench, run_bench
+
+        print(format_bench(run_bench(args.out, quick=args.quick)))
+        print(f"wrote {args.out}/bench.json")
+        return 0
