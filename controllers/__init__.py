@@ -7,7 +7,9 @@
 
 Every controller holds the shared belief stage (`controllers.belief.BeliefStage`) and acts on
 the specs of the env it is bound to (`controllers.base`). Names live in one table
-(`controllers.registry`): ``controllers.register(name, factory)`` adds one.
+(`controllers.registry`): ``controllers.register(name, factory)`` adds one, a label
+``MODULE:ATTRIBUTE`` names a factory without registering it, and ``controllers.parse_params(name,
+["KEY=VALUE", ...])`` types its keywords from text.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from __future__ import annotations
 from controllers.belief import BeliefStage
 from controllers.evaluation import TrialResult, run_trial
 from controllers.pid import PIDDockingController, PIDParams
-from controllers.registry import make, make_from_label, names, parse_label, register
+from controllers.registry import make, make_from_label, names, parse_label, parse_params, register
 
 __all__ = ["BeliefStage", "PIDDockingController", "PIDParams", "TrialResult", "make", "make_from_label", "names",
-           "parse_label", "register", "run_trial"]
+           "parse_label", "parse_params", "register", "run_trial"]

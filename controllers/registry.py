@@ -3,6 +3,8 @@
     controllers.make("pid", filter="ekf", kp=2.0)    # factory(**params) -> a controller with predict()
     controllers.register("mine", factory)            # then usable by name in studies and the CLI
     controllers.names()                              # every registered name
+    controllers.make_from_label("mypkg.myctrl:MyController+ekf")   # MODULE:ATTRIBUTE: imported, then registered
+    controllers.parse_params("pid", ["kp=2.0"])      # KEY=VALUE text -> typed keywords for make
 
 A study names a controller with an optional belief filter as one label, ``NAME[+FILTER]``
 ("pid", "pid+ekf", "ppo+ukf"): `parse_label` splits it into the name and ``filter=`` (the filter
@@ -12,7 +14,6 @@ beliefs on raw ones; "pid+raw" is "pid").
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,9 @@ def _pid(filter: str | None = None, filter_params: dict | None = None, path=None
         params = {**residual_base(path), **params}
     pid = build(PIDParams, params, owner="PIDParams (controller 'pid'; also filter, filter_params, path)")
     return PIDDockingController(pid, filter=filter, **(filter_params or {}))
+
+
+_pid.params_type = PIDParams  # the keys of parse_params
 
 
 def residual_base(path) -> dict:
@@ -72,26 +76,47 @@ def _learned(algo: str) -> ControllerFactory:
     return build
 
 
-CONTROLLERS = Registry("controller", {"pid": _pid, "ppo": _learned("ppo"), "sac": _learned("sac")})
-register = CONTROLLERS.register
+CONTROLLERS = Registry("controller", {"pid": _pid, "ppo": _learned("ppo"), "sac": _learned("sac")},
+                       given=("filter",))
 names = CONTROLLERS.names
 
 
+def register(name: str, factory: ControllerFactory, *, replace: bool = False) -> None:
+    """Add controller ``name`` to the one table; then it is usable by name and in labels
+    (``NAME+ekf``) everywhere. A taken name needs ``replace=True``; names hold no spaces, '+' or ':'.
+    Without registering, the label ``MODULE:ATTRIBUTE[+FILTER]`` names ``factory`` directly.
+
+    ``factory(**params) -> controller``; a label's ``+FILTER`` arrives as ``filter=FILTER`` (a factory
+    without a ``filter`` keyword takes no filter). The controller has SB3's
+    ``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``, the
+    action in [-1, 1]^2; `controllers.run_trial` binds it to the env's specs."""
+    CONTROLLERS.register(name, factory, replace=replace)
+
+
 def make(name: str, **params):
-    """A fresh controller ``name``; an unknown name or keyword raises ValueError listing the valid ones
-    (keywords are checked against the factory's signature unless it takes ``**kwargs``)."""
-    factory = CONTROLLERS.factory(name)
-    signature = inspect.signature(factory).parameters
-    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.values()):
-        unknown = sorted(set(params) - set(signature))
-        if unknown:
-            raise ValueError(f"unknown parameter(s) {unknown} for controller {name!r}; valid: {', '.join(signature)}")
-    return factory(**params)
+    """A fresh controller ``name`` (or ``MODULE:ATTRIBUTE`` label); an unknown name or keyword raises
+    ValueError listing the valid ones (keywords are checked against the factory's signature unless it
+    takes ``**kwargs``)."""
+    return CONTROLLERS.make(name, **params)
+
+
+def parse_params(factory_or_name, items) -> dict[str, Any]:
+    """``KEY=VALUE`` strings -> the typed keywords of controller ``factory_or_name`` (a name, a
+    ``MODULE:ATTRIBUTE`` label or a factory), e.g. ``parse_params("pid", ["kp=2", "lookahead=0.5"])``;
+    see `dock_env.factories.parse_params`. The keys are the factory's keywords (for "pid": the
+    `PIDParams` fields, and path) less ``filter``, which a label's ``+FILTER`` gives; a label's
+    ``+FILTER`` is ignored here. An unknown key or a bad value raises ValueError naming the key."""
+    if isinstance(factory_or_name, str):
+        factory_or_name = parse_label(factory_or_name)[0]
+    return CONTROLLERS.parse_params(factory_or_name, items)
 
 
 def parse_label(label: str) -> tuple[str, dict]:
-    """``"NAME[+FILTER]"`` -> (NAME, {"filter": FILTER} or {}), checked against both tables."""
+    """``"NAME[+FILTER]"`` -> (NAME, {"filter": FILTER} or {}), checked against both tables; NAME may be
+    a ``MODULE:ATTRIBUTE`` label."""
     name, _, filter_name = str(label).partition("+")
+    if ":" in name:
+        CONTROLLERS.factory(name)  # ValueError naming the module or the attribute
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r} in {label!r}; valid: {', '.join(names())} "
                          f"(optionally +{'/+'.join(FILTERS)})")

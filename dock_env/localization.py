@@ -8,6 +8,9 @@ without a real localizer in the loop.
 ## The registry
 ``LOCALIZERS`` maps a name to a factory ``factory(cart: CartSpec, **params) -> Localizer``; every
 module, the CLI and every error message read it (through `localizer_names` and `make_localizer`).
+A name may also be a label ``MODULE:ATTRIBUTE`` ("mypkg.myloc:MyLocalizer"): the module is
+imported, the attribute is the factory, and it is registered under the label
+(`dock_env.factories`); `parse_localizer_params` types ``KEY=VALUE`` text for any factory.
 This package registers only "oracle". Scan-based localizers come from packages that declare an
 entry point in the group ``cartdock.localizers`` (the `localizers` package declares one for
 "gr", "gr_faithful" and "cl" in pyproject.toml): the entry point names a module whose import
@@ -134,12 +137,49 @@ def _load_plugins() -> None:
 
 
 _plugins_loaded = False
-LOCALIZERS = Registry("localizer", {"oracle": OracleLocalizer}, on_lookup=_load_plugins)
-register_localizer = LOCALIZERS.register
+LOCALIZERS = Registry("localizer", {"oracle": OracleLocalizer}, on_lookup=_load_plugins, given=("cart", "lidar"))
+
+
+def register_localizer(name: str, factory, *, replace: bool = False) -> None:
+    """Add localizer ``name`` to the one table; then it is usable by name everywhere (``localizers.make``,
+    ``gym.make("CartDock-v2", localizer=name)``, the CLI, studies, training). A taken name needs
+    ``replace=True``; names hold no spaces, '+' or ':'. Without registering, the label
+    ``MODULE:ATTRIBUTE`` names ``factory`` directly (it is imported and registered under the label).
+
+    ``factory(cart: CartSpec, **params) -> localizer``, e.g. the localizer's class. The env's stage
+    calls it with the env's `CartSpec` and, if the factory declares a ``lidar`` keyword, the env's
+    `LidarSpec`; ``params`` are its own keywords (`parse_localizer_params` types them from text).
+    The localizer it returns has:
+
+    - ``estimate(points) -> CartEstimate | None``: ``points`` is the scan in frame R, a float
+      ndarray of shape (N, 2) in metres, any N >= 0 (an empty or degenerate scan must give None,
+      not raise). It returns frame C (the docking goal) in frame R, ``CartEstimate(pose=Pose2D(x,
+      y, yaw), covariance=..., debug={...})``, or None when it finds no cart. The stage stamps the
+      estimate with the scan's sim time unless ``stamp`` is set.
+    - optionally ``estimate(points, prior=None)``: a ``prior`` keyword makes the stage (with
+      ``prior=True``) pass a `PosePrior` of C in R, or None, to choose among candidate carts.
+    - ``reset()``: forget any tracking state; called at every episode start.
+
+    ``CartEstimate.covariance`` is the 3x3 covariance of the estimate's error over (x, y, yaw), in
+    m^2, m rad and rad^2, yaw wrapped; None means unknown, and the belief filters then use their own
+    default measurement noise (`controllers.filters`). It is the filters' measurement covariance R
+    and their gate, so a too small one makes them reject good estimates, a too large one makes them
+    slow."""
+    LOCALIZERS.register(name, factory, replace=replace)
+
+
+def parse_localizer_params(factory_or_name, items) -> dict[str, Any]:
+    """``KEY=VALUE`` strings -> the typed keywords of localizer ``factory_or_name`` (a name, a
+    ``MODULE:ATTRIBUTE`` label or a factory), e.g. ``parse_localizer_params("gr", ["votes=6",
+    "refine=false"]) == {"votes": 6, "refine": False}``; see `dock_env.factories.parse_params`. The
+    keys are the factory's keywords (for "gr", "cl": the `GRParams`, `CLParams` fields) less cart and
+    lidar; an unknown key or a bad value raises ValueError naming the key."""
+    return LOCALIZERS.parse_params(factory_or_name, items)
 
 
 def localizer_names() -> tuple[str, ...]:
-    """Every registered localizer name, plugins included."""
+    """Every registered localizer name, plugins included; ``label in localizer_names()`` also holds
+    for a ``MODULE:ATTRIBUTE`` label that resolves (`dock_env.factories.Names`)."""
     return LOCALIZERS.names()
 
 
@@ -150,16 +190,17 @@ def takes_lidar(name: str) -> bool:
 
 
 def make_localizer(name: str, cart: CartSpec | None = None, lidar: LidarSpec | None = None, **params):
-    """A fresh localizer ``name`` for ``cart`` (and, if its factory takes one, ``lidar``); unknown
-    names raise ValueError listing the valid ones, a lidar for a factory without one ValueError too."""
-    factory = LOCALIZERS.factory(name)
+    """A fresh localizer ``name`` (or ``MODULE:ATTRIBUTE`` label) for ``cart`` (and, if its factory
+    takes one, ``lidar``); unknown names raise ValueError listing the valid ones, a keyword the
+    factory lacks and a lidar for a factory without one ValueError too."""
+    LOCALIZERS.factory(name)
     if cart is not None and not isinstance(cart, CartSpec):
         raise ValueError(f"cart must be a CartSpec, got {type(cart).__name__}")
     if lidar is not None:
         if not takes_lidar(name):
             raise ValueError(f"localizer {name!r} takes no lidar (its factory has no lidar keyword)")
         params["lidar"] = lidar
-    return factory(cart or CartSpec(), **params)
+    return LOCALIZERS.make(name, cart or CartSpec(), **params)
 
 
 def resolve_localizer(localizer, cart: CartSpec, lidar: LidarSpec | None = None):

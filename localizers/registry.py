@@ -2,6 +2,8 @@
 
     localizers.make("gr" | "gr_faithful" | "cl" | "oracle" | any registered name, cart=CartSpec(), **params)
     localizers.register("mine", factory)      # factory(cart, **params) -> object with estimate(points)
+    localizers.make("mypkg.myloc:MyLocalizer", cart=CartSpec())   # MODULE:ATTRIBUTE: imported, then registered
+    localizers.parse_params("gr", ["votes=6", "refine=false"])    # -> {"votes": 6, "refine": False}
 
 "gr_faithful" is GR exactly as the paper describes it (``refine=False``); "gr" adds the
 refinement stage. ``GR_READINGS`` names the other readings of the paper's ambiguous GR steps
@@ -26,7 +28,7 @@ point of the distribution, so the env finds these names without importing this p
 
 from __future__ import annotations
 
-from dock_env.localization import localizer_names, make_localizer, register_localizer
+from dock_env.localization import localizer_names, make_localizer, parse_localizer_params, register_localizer
 from dock_env.specs import CartSpec, LidarSpec
 from dock_env.validation import build
 from localizers.cl import CLLocalizer, CLParams
@@ -49,6 +51,7 @@ def _factory(cls, params_cls, name: str, derive=None, **defaults):
 
     settings = ", ".join(f"{k}={v!r}" for k, v in defaults.items())
     make_one.__doc__ = f"{cls.__name__} with {params_cls.__name__}({settings})"
+    make_one.params_type = make_for_lidar.params_type = params_cls  # the keys of parse_params
     if derive is None:
         return make_one
     make_for_lidar.__doc__ = f"{make_one.__doc__}; lidar=LidarSpec sets {derive.__name__}(lidar) first"
@@ -74,3 +77,4 @@ for _name, _reading in GR_READINGS.items():
 make = make_localizer
 register = register_localizer
 names = localizer_names
+parse_params = parse_localizer_params
