@@ -27,15 +27,16 @@ Pose = tuple[float, float, float]
 
 
 def measurement(obs: np.ndarray) -> Pose | None:
-    """(x, y, yaw) of obs[1:5] if obs[0] flags an estimate and the values are finite, else None."""
-    if obs[0] < 0.5 or not np.all(np.isfinite(obs[1:5])) or math.hypot(obs[3], obs[4]) < 1e-6:
+    """(x, y, yaw) of obs[1:5] if obs[0] flags an estimate with a direction (cos, sin) != (0, 0), else None
+    (``obs``: a checked 'estimate' vector, `controllers.base.checked_observation`)."""
+    if obs[0] < 0.5 or math.hypot(obs[3], obs[4]) < 1e-6:
         return None
     return float(obs[1]), float(obs[2]), math.atan2(obs[4], obs[3])
 
 
 def measurement_age(obs: np.ndarray) -> float:
     """est_age (s) of a CartDock-v1 'estimate' observation (index 7); 0 for v0's 7 fields."""
-    return float(obs[7]) if len(obs) > 7 and math.isfinite(obs[7]) else 0.0
+    return float(obs[7]) if len(obs) > 7 else 0.0
 
 
 def robot_in_stop(cart: Pose, stop_distance: float) -> Pose:

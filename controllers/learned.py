@@ -110,11 +110,11 @@ class EstimateFeatures:
         return self.belief.pose is None or self.belief.lost
 
     def update(self, obs) -> np.ndarray:
+        """The features after this step's ``obs``: an 'estimate' vector of the env's observation space
+        (the env's own, or one `controllers.base.checked_observation` passed)."""
         obs = np.asarray(obs, dtype=np.float64).reshape(-1)
-        if obs.shape not in ((7,), (8,)):
-            raise ValueError(f"observation must have shape (7,) or (8,) (the 'estimate' layout), got {obs.shape}")
         env = self.binding
-        v, omega = (float(obs[5]), float(obs[6])) if np.all(np.isfinite(obs[5:7])) else (0.0, 0.0)
+        v, omega = float(obs[5]), float(obs[6])
         self.belief.update(belief.measurement(obs), v, omega, env.dt, belief.measurement_age(obs))
         out = np.zeros(self.n_features, dtype=np.float32)
         if self.belief.pose is not None:
@@ -152,15 +152,12 @@ class ResidualAction:
         self.pid = PIDDockingController(params=base)
         self._base = np.zeros((0, 2))
 
-    def bind(self, env_or_binding) -> None:
-        pid = self.pid
-        pid.binding = env_or_binding if isinstance(env_or_binding, EnvBinding) else EnvBinding.of(env_or_binding)
-        pid.reset()
+    def bind(self, env) -> None:
+        self.pid.bind(env)
 
     def base(self, obs, episode_start) -> np.ndarray:
-        """PID's commands for a batch of raw observations, shape (n, 2)."""
-        actions, _ = self.pid.predict(np.asarray(obs, dtype=np.float64).reshape(-1, np.shape(obs)[-1]),
-                                      episode_start=episode_start)
+        """PID's commands, shape (n, 2), for one raw observation (n = 1) or a batch, checked by PID's ``predict``."""
+        actions, _ = self.pid.predict(obs, episode_start=episode_start)
         self._base = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
         return self._base
 
@@ -233,8 +230,9 @@ class LearnedController(BatchedController):
     """A saved SB3 policy with the PID controller's ``predict`` contract (`controllers.base`).
 
     ``predict(obs, state=None, episode_start=None, deterministic=True)`` takes the env's raw
-    observation, one (shape (7,) in 'estimate' mode) or a batch ((n, 7)); it keeps one feature
-    state per batch slot. Actions are float32, finite, in [-1, 1]. ``filter`` picks the belief
+    observation, one (shape (7,) in 'estimate' mode, (8,) in CartDock-v1's) or a batch ((n, 7)),
+    checked against the bound env's observation space (`controllers.base.checked_observation`); it
+    keeps one feature state per batch slot. Actions are float32, finite, in [-1, 1]. ``filter`` picks the belief
     stage the features are computed from (None: the one the policy was trained on, its JSON's
     ``belief``, raw if it records none; ``"raw"`` (`controllers.belief.RAW`): raw, whatever it was
     trained on). A residual policy (JSON ``residual``) adds its correction
@@ -264,8 +262,7 @@ class LearnedController(BatchedController):
         if self.config.get("normalize", False):
             self.normalizer = policy_io.load_normalizer(self.config, zip_path)
         if self.observation_mode == "scan":
-            self.observation_shapes = (tuple(self.model.observation_space.shape),)
-        self.observation_layout = repr(self.observation_mode)
+            self.observation_fields = ()
 
     def __repr__(self) -> str:
         return f"LearnedController(algo={self.algo!r}, path={str(self.path)!r}, filter={self.filter_name!r})"
@@ -276,14 +273,17 @@ class LearnedController(BatchedController):
     def bind(self, env) -> BatchedController:
         super().bind(env)
         if self.residual is not None:
-            self.residual.bind(self.bound)
+            self.residual.bind(env)
         return self
+
+    def _observation_space(self, env) -> spaces.Space:
+        """The env's ranges vector (its ``observation="scan"`` space) for a scan policy, else its 'estimate' vector."""
+        return env.unwrapped.observation_space if self.observation_mode == "scan" else super()._observation_space(env)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         if self.residual is not None:  # PID sees the observation first (its slots follow episode_start)
             self.bound  # noqa: B018 (raises if unbound)
-            obs = observation["observation"] if isinstance(observation, dict) else observation
-            self.residual.base(obs, episode_start)
+            self.residual.base(observation, episode_start)
         return super().predict(observation, state, episode_start, deterministic)
 
     def _new_slot(self) -> EstimateFeatures:
@@ -304,7 +304,7 @@ class LearnedController(BatchedController):
 
     def _policy_input(self, slots: list, batch: np.ndarray):
         if self.observation_mode == "scan":
-            x = np.nan_to_num(batch, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+            x = batch.astype(np.float32)
         else:
             x = np.stack([slot.update(row) for slot, row in zip(slots, batch, strict=True)])
             if self.observation_mode == "goal":

@@ -117,7 +117,7 @@ class PIDDockingController(BatchedController):
         p, env = self.params, self.bound
         dt = env.dt
         measurement = belief.measurement(obs)
-        v_odom, w_odom = (obs[5], obs[6]) if np.all(np.isfinite(obs[5:7])) else (0.0, 0.0)
+        v_odom, w_odom = obs[5], obs[6]
         odometry_mode = ep.phase in ("odometry", "done")
         ep.belief.update(None if odometry_mode else measurement, v_odom, w_odom, dt, belief.measurement_age(obs))
         if ep.phase == "stop" and p.to_pin:

@@ -21,9 +21,10 @@ class for a JSON that has one.
 from __future__ import annotations
 
 import numpy as np
+from gymnasium import spaces
 
 from controllers import policy_io
-from controllers.base import BatchedController, EnvBinding
+from controllers.base import BatchedController, EnvBinding, checked_observation
 from controllers.learned import DEFAULT_DEADZONE, apply_deadzone
 from dock_env.scan_observation import SCAN_OBSERVATION_KEYS, ScanObservation
 
@@ -81,25 +82,27 @@ class ScanPolicyController(BatchedController):
     def _check_binding(self, binding: EnvBinding) -> None:
         policy_io.check_trained_specs(self.config, self.path, binding)
 
+    def _observation_space(self, env) -> spaces.Dict:
+        return self.wrap_env(env).observation_space
+
     def _batch(self, observation) -> tuple[dict, bool]:
+        """Each key's float32 batch (`controllers.base.checked_observation` against its Box) and whether
+        the Dict held one observation; every key must hold one, or a batch of the same length."""
+        self.bound  # noqa: B018 (raises if unbound)
         if not isinstance(observation, dict) or set(observation) != set(SCAN_OBSERVATION_KEYS):
             keys = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
             raise ValueError(f"observation must be a ScanObservation Dict with keys {list(SCAN_OBSERVATION_KEYS)}, "
                              f"got {keys} (wrap the env with controller.wrap_env(env); run_trial does)")
-        obs = {k: np.nan_to_num(np.asarray(v, dtype=np.float32)) for k, v in observation.items()}
-        single = obs["ranges"].shape == self.scan_shape
-        if not single and obs["ranges"].shape[1:] != self.scan_shape:
-            raise ValueError(f"observation['ranges'] must have shape {self.scan_shape} or a batch of them, "
-                             f"got {obs['ranges'].shape}")
-        n = 1 if single else len(obs["ranges"])
-        batch = {k: v.reshape(n, *v.shape[(0 if single else 1):]) for k, v in obs.items()}
-        for key in ("odometry", "command"):
-            if batch[key].shape != (n, 2):
-                raise ValueError(f"observation[{key!r}] must have shape (2,) per row, got {obs[key].shape}")
-        return batch, single
+        checked = {key: checked_observation(observation[key], self.observation_space[key], f"observation[{key!r}]")
+                   for key in SCAN_OBSERVATION_KEYS}
+        ranges, single = checked["ranges"]
+        for key, (batch, one) in checked.items():
+            if one != single or len(batch) != len(ranges):
+                raise ValueError(f"observation[{key!r}] has shape {np.shape(observation[key])}, observation['ranges'] "
+                                 f"{np.shape(observation['ranges'])}: not the same number of observations")
+        return {key: batch.astype(np.float32) for key, (batch, _) in checked.items()}, single
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        self.bound  # noqa: B018 (raises if unbound)
         batch, single = self._batch(observation)
         x = self.normalizer(batch) if self.normalizer is not None else batch
         raw, _ = self.model.predict(x, deterministic=deterministic)

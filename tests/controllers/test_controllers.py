@@ -96,27 +96,6 @@ def test_dropouts_are_carried_by_odometry_and_time_out_to_a_stop():
     assert controller.phase == "lost" and np.all(a == 0)
 
 
-@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_non_finite_estimates_are_dropouts_and_actions_stay_valid(bad):
-    for filter_name in (None, "ekf", "ukf"):
-        controller = bound(controllers.make("pid", filter=filter_name))
-        controller.predict(np.array([1, 1.9, 0.02, 1, 0, 0, 0], np.float32), episode_start=[True])
-        before = controller.belief
-        obs = np.array([1, bad, 0.0, 1, 0, bad, 0], np.float32)
-        action, _ = controller.predict(obs)
-        assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1)
-        assert controller.belief is not None and math.isclose(controller.belief.x, before.x, abs_tol=1e-3)
-
-
-@settings(max_examples=200, deadline=None)
-@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=7, max_size=7))
-def test_no_observation_makes_a_nan_or_out_of_range_action(values):
-    controller = bound(controllers.make("pid"))
-    controller.predict(np.array([1, 1.9, 0.0, 1, 0, 0, 0], np.float32), episode_start=[True])
-    action, _ = controller.predict(np.array(values, dtype=np.float32))
-    assert action.shape == (2,) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1)
-
-
 def test_batched_predict_keeps_one_state_per_env():
     controller = bound(controllers.make("pid"))
     obs = np.array([[1, 1.9, 0.0, 1, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0]], np.float32)

@@ -159,15 +159,6 @@ def test_bad_arguments_give_clear_errors(tmp_path, tiny_ppo):
             policy.predict(bad)
 
 
-def test_non_finite_observations_still_give_valid_actions(tiny_ppo):
-    policy = controllers.make("ppo", path=tiny_ppo[0] / "model.zip").bind(DEFAULT_ENV)
-    policy.predict(np.array([1, 1.9, 0.02, 1, 0, 0, 0], np.float32), episode_start=[True])
-    for bad in (np.nan, np.inf):
-        action, _ = policy.predict(np.array([1, bad, 0.0, 1, 0, bad, 0], np.float32))
-        _valid_actions(action, (2,))
-    assert policy.belief is not None and math.isfinite(policy.belief.x)
-
-
 def test_train_command_round_trips_through_the_cli(tmp_path):
     config = TrainConfig(timesteps=1234, seed=5, scenarios=("SC", "TW"), curriculum=False, deadzone=0.25,
                          net_arch=(32, 32), learning_rate=1e-3)

@@ -151,7 +151,7 @@ def test_bad_scan_policy_input_gives_clear_errors(tiny_scan_ppo):
     policy.bind(env)
     with pytest.raises(ValueError, match="ScanObservation Dict with keys"):
         policy.predict(np.zeros(8, np.float32))
-    with pytest.raises(ValueError, match=r"must have shape \(2, 800\)"):
+    with pytest.raises(ValueError, match=r"has shape \(2, 400\), expected \(2, 800\)"):
         policy.predict({"ranges": np.zeros((2, 400)), "odometry": np.zeros(2), "command": np.zeros(2)})
     with pytest.raises(ValueError, match="LidarSpec.n_beams"):
         policy.wrap_env(gym.make(dock_env.ENV_ID, lidar=LidarSpec(n_beams=640)))
