@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dock_env.geometry import Pose2D
+from dock_env.localization_stage import localization_stage
 
 _NAN_POSE = (np.nan, np.nan, np.nan)
 
@@ -21,9 +22,13 @@ class TrialResult:
 
     ``truth_in_stop``: the true robot pose in S. ``truth_cart`` / ``raw_estimates`` /
     ``beliefs``: true, localizer-estimated (NaN: none) and controller-believed (NaN: none, or a
-    controller without a ``belief``) pose of C in R. ``stop_errors``: the robot in S where it
-    stopped at the stop point (in pin mode, ``TaskSpec(dock_to_pin=True)``, the first stop; else
-    the end). ``pin_errors``: the robot in C at the end.
+    controller without a ``belief``) pose of C in R. ``stop_errors``: the env's last
+    ``info["stop_errors"]``, the robot in S where its drive to S ended (its stop at S, in pin mode
+    ``TaskSpec(dock_to_pin=True)`` the first one; or the step a collision, leaving the area or the
+    env's timeout ended the episode); NaN when the trial was cut before that (``max_steps``, or a
+    TimeLimit shorter than the task's). ``pin_errors``: the robot in C at the end. ``loc_ms``: the
+    localizer's measured wall time per observation, ms (the stage's ``last_loc_ms``; 0 without a
+    new scan or for the oracle).
     """
 
     success: bool
@@ -63,9 +68,11 @@ def run_trial(env, controller, seed: int, start_offset=None, max_steps: int | No
     ``env`` with ``seed`` (and ``start_offset`` = (y m, yaw rad), ``start_distance`` m if given) and
     run ``controller`` until the episode ends (or ``max_steps``). A controller that observes the env
     through a wrapper of its own (``controller.wrap_env(env)``, e.g. the scan policy's
-    `dock_env.scan_observation.ScanObservation`) runs in that wrapper; ``info`` is the env's either way."""
+    `dock_env.scan_observation.ScanObservation`) runs in that wrapper; ``info`` is the env's either way.
+    ``env`` must hold a `dock_env.LocalizationStage` (as ``gym.make`` builds it), else ValueError."""
     if hasattr(controller, "wrap_env"):
         env = controller.wrap_env(env)
+    stage = localization_stage(env)
     if hasattr(controller, "bind"):
         controller.bind(env)
     elif hasattr(controller, "reset"):
@@ -80,7 +87,7 @@ def run_trial(env, controller, seed: int, start_offset=None, max_steps: int | No
         truth.append(_row(info["truth"]))
         cart.append(_row(info["truth_cart"]))
         raw.append(_row(info["estimate"].pose if info["estimate"] is not None else None))
-        loc_ms.append(info["loc_ms"])
+        loc_ms.append(stage.last_loc_ms)
 
     record(info)
     terminated = truncated = False
@@ -98,7 +105,7 @@ def run_trial(env, controller, seed: int, start_offset=None, max_steps: int | No
     beliefs.append(_row(getattr(controller, "belief", None)))
     return TrialResult(
         success=bool(info["is_success"]), collided=bool(info["collision"]), terminated=bool(terminated),
-        steps=steps, final_phase=str(info["phase"]), stop_errors=_row(info["stop_errors"] or info["truth"]),
+        steps=steps, final_phase=str(info["phase"]), stop_errors=_row(info["stop_errors"]),
         pin_errors=_row(info["pin_errors"]),
         times=np.arange(steps + 1) * dt, truth_in_stop=np.array(truth), truth_cart=np.array(cart),
         raw_estimates=np.array(raw), beliefs=np.array(beliefs), actions=np.array(actions).reshape(-1, 2),

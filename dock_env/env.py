@@ -70,16 +70,34 @@ end the episode: the robot must then drive on and stop at the pin (frame C) with
 tolerances; the dense reward then measures d toward C, and success needs both stops.
 
 ## Info
-``time`` (sim time of this step's scan and odometry, s), ``truth`` (Pose2D of R in S),
-``truth_cart`` (true Pose2D of C in R), ``odometry`` ((v, omega) measured over the last step),
-``errors`` (x, y, yaw in S, m and rad), ``pin_errors`` (Pose2D of R in C),
-``stop_errors`` (R in S at the stop point in pin mode, else None), ``phase`` ("approach" until the
-robot's front passes the mouth, then "entering", "to_pin" in pin mode, finally "docked" or
-"failed"), ``is_success``,
-``collision``, ``reward_terms``, ``reward_context`` (after a step); at reset also
-``navigation_prior`` (a `PosePrior` of C in R: the truth plus the navigation stack's error,
-`TaskSpec.prior_sigma_xy`/``prior_sigma_yaw``); the localization stage adds ``estimate`` (CartEstimate | None)
-and ``loc_ms`` (localizer wall time, ms).
+Every step's ``info`` (and reset's, where a value exists before the first step):
+
+| key              | value                                                                     |
+|------------------|---------------------------------------------------------------------------|
+| time             | s: sim time of this step's scan and odometry                              |
+| truth            | Pose2D of R in S, true                                                    |
+| truth_cart       | Pose2D of C in R, true                                                    |
+| odometry         | (v m/s, omega rad/s) measured over the last step                          |
+| errors           | (x m, y m, yaw rad) of R in S, the tuple of ``truth``                     |
+| stop_errors      | Pose2D of R in S where the drive to S ended (the paper's accuracy): on    |
+|                  | the step the robot stops at S, or, when the episode ends before a stop at |
+|                  | S (collision, leaving the area, the env's own timeout), on that last      |
+|                  | step; None until then. In pin mode the stop at S does not end the         |
+|                  | episode; ``stop_errors`` keeps that stop's pose to the end                |
+| pin_errors       | Pose2D of R in C                                                          |
+| phase            | "approach" until the robot's front passes the mouth, then "entering",     |
+|                  | "to_pin" in pin mode, finally "docked" or "failed"                        |
+| is_success       | the episode ended in success                                              |
+| collision        | the robot touches a solid or a person                                     |
+| reward_terms     | this step's reward by term (empty at reset)                               |
+| reward_context   | after a step: the goal-independent reward inputs (`REWARD_CONTEXT`)       |
+| navigation_prior | at reset only: a `PosePrior` of C in R, the truth plus the navigation     |
+|                  | stack's error (`TaskSpec.prior_sigma_xy`/``prior_sigma_yaw``)             |
+
+The localization stage adds ``estimate`` (CartEstimate | None) and, with ``prior=True``,
+``prior`` (`dock_env.localization_stage`). Every value follows from the seed and the actions, so
+a seeded run reproduces ``info`` exactly; the localizer's measured wall time is not in it but on
+the stage, ``last_loc_ms``.
 
 ## Arguments
 ``gym.make("CartDock-v0", scenario="SC", localizer="oracle", observation="estimate",
@@ -404,6 +422,8 @@ class CartDockEnv(gym.Env):
         success = stopped and within and not collision
         terminated = collision or stopped or left_area
         truncated = not terminated and self._steps >= self.task.max_steps
+        if (terminated or truncated) and self._stop_errors is None:
+            self._stop_errors = in_stop
         context = {"collision": collision, "stopped": stopped, "left_area": left_area, "timeout": truncated,
                    "action_change": action_change}
         terms = self._reward_terms(in_target, success, collision, (stopped and not within) or left_area, context)

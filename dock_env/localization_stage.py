@@ -12,9 +12,13 @@ the scans (the oracle reads ``info["truth_cart"]`` instead and draws its noise f
 | key        | value                                                                          |
 |------------|--------------------------------------------------------------------------------|
 | estimate   | the CartEstimate delivered this step (frame C in frame R at ``stamp``) or None |
-| loc_ms     | the localizer's wall time on this step's scan, ms (0 for the oracle, None, or  |
-|            | a step without a new scan)                                                     |
 | prior      | with ``prior=True``: the PosePrior handed to the localizer this step, or None  |
+
+Everything in ``info`` follows from the seed and the actions, so a seeded run reproduces it.
+The localizer's measured wall time does not, so it stays out of ``info``: it is the stage's
+``last_loc_ms`` (ms on the scan of the latest reset or step; 0 for the oracle, no localizer, or
+a step without a new scan), which the evaluation loop (`controllers.evaluation.run_trial`) reads
+through `localization_stage`, the function that finds the stage among an env's wrappers.
 
 ## The prior (``prior=True``)
 A real robot knows roughly where the cart is before it looks: navigation hands over an expected
@@ -29,7 +33,7 @@ A localizer given by name is made for the env's cart and, if its factory takes a
 keyword (GR does: `localizers.gr.sensor`), for the env's `LidarSpec`, so its sensor-bound
 parameters follow the lidar the env simulates.
 
-## Timing (all in sim time; a measured wall-clock time is reported, never used)
+## Timing (all in sim time; the measured wall time, ``last_loc_ms``, is kept aside, never used)
 - **Scans.** With an instantaneous lidar (``LidarSpec.scan_period = 0``) every control step has a
   new scan. A rotating lidar completes a scan every ``scan_period``; a control step localizes the
   newest scan completed during it, if any (a 10 Hz lidar with 5 Hz control localizes every other
@@ -115,7 +119,10 @@ class SensingEnv(Protocol):
 class LocalizationStage(gym.Wrapper):
     """Wrap a `CartDockEnv` with a localizer (a registered name, an object, "oracle" or None), a
     localizer ``latency`` (s, >= 0), optional ``deskew`` of rotating scans by odometry and the
-    ``front_end`` that turns a scan into points (default `driver_points`)."""
+    ``front_end`` that turns a scan into points (default `driver_points`).
+
+    ``last_loc_ms``: the localizer's wall time on the scan of the latest reset or step, ms (0 for
+    the oracle, no localizer, or a step without a new scan); measured, so never in ``info``."""
 
     TRACK_SIGMA = np.array([0.03, 0.03, math.radians(3.0)])  # m, m, rad: the prior after an estimate
     PRIOR_WALK = np.array([0.05, 0.05, math.radians(5.0)])  # per sqrt(s): growth between estimates
@@ -145,6 +152,7 @@ class LocalizationStage(gym.Wrapper):
         self._writes_age = self._writes_estimate and base.estimate_age
         self._pending: deque[tuple[float, CartEstimate]] = deque()
         self._last_time = -math.inf
+        self.last_loc_ms = 0.0
         base.render_in_step = False  # this stage renders once its estimate is known
 
     @property
@@ -180,9 +188,9 @@ class LocalizationStage(gym.Wrapper):
                 self._pending.append((now + self.latency, estimate))
         self._last_time = now
         estimate = self._deliver(now)
-        self.estimate = estimate
+        self.estimate, self.last_loc_ms = estimate, loc_ms
         self.sensing.shown_estimate = estimate
-        info["estimate"], info["loc_ms"] = estimate, loc_ms
+        info["estimate"] = estimate
         if self.use_prior:
             info["prior"] = handed
         if estimate is not None and self._writes_estimate:
@@ -222,6 +230,19 @@ class LocalizationStage(gym.Wrapper):
         """The prior in the robot's next frame: inverse(Delta) T_R_C, covariance + dt PRIOR_WALK^2."""
         pose = compose(inverse(odometry_displacement(v, omega, dt)), prior.pose)
         return PosePrior(pose, prior.covariance + dt * np.diag(self.PRIOR_WALK**2))
+
+
+def localization_stage(env: gym.Env) -> LocalizationStage:
+    """The `LocalizationStage` that is ``env`` or one of the wrappers inside it (``gym.make`` puts
+    every CartDock env in one; wrappers such as `dock_env.scan_observation.ScanObservation` may sit
+    on top); ValueError when there is none (e.g. a bare `dock_env.env.CartDockEnv`)."""
+    inner = env
+    while isinstance(inner, gym.Wrapper):
+        if isinstance(inner, LocalizationStage):
+            return inner
+        inner = inner.env
+    raise ValueError(f"{env} has no LocalizationStage among its wrappers; make it with "
+                     "gym.make('CartDock-v2', localizer=...) or wrap it in dock_env.LocalizationStage")
 
 
 def _stamped(estimate: CartEstimate | None, stamp: float) -> CartEstimate | None:

@@ -15,8 +15,8 @@ Ranges are exactly the env's ``observation="scan"`` vector, reshaped: reading th
 shifts another random draw (`CartDockEnv.scan`), so wrapping an env changes no trajectory. The
 command is kept because a differential drive with a motor lag and acceleration limits moves on
 what it was told a moment ago; the odometry alone does not say what it was told. Any localizer
-of the wrapped env still runs (its estimate and ``loc_ms`` stay in ``info``); a policy on this
-observation never reads them.
+of the wrapped env still runs (its estimate stays in ``info``, its wall time on the stage's
+``last_loc_ms``); a policy on this observation never reads them.
 """
 
 from __future__ import annotations
