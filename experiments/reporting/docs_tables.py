@@ -53,6 +53,7 @@ MARKER = re.compile(r"(?P<open><!-- table:(?P<name>[A-Za-z0-9_-]+) -->)\n(?P<bod
                     r"(?P<close><!-- /table:(?P=name) -->)", re.S)
 SCENARIOS = ("SC", "SW", "DC", "TW")
 ERRORS = (("y_err_mm", "y"), ("x_err_mm", "x"), ("yaw_err_deg", "yaw"))
+REPS_STUDIES = ("paper", "filters", "realism", "sensitivity", "learned")  # the studies with --reps
 
 
 # -- helpers ---------------------------------------------------------------------------------------
@@ -281,7 +282,7 @@ def provenance(folder: Path, study: str) -> dict:
     flags = []
     if config.get("quick") or record.get("quick"):
         flags.append("--quick")
-    if config.get("reps") not in (None, 3):
+    if study in REPS_STUDIES and config.get("reps") not in (None, 3):
         flags.append(f"--reps {config['reps']}")
     date = (runs[-1].get("started", "") if runs else "")[:10]
     return {"command": " ".join([f"cartdock {study}", *flags, "--out", _shown(folder)]),
