@@ -1,10 +1,13 @@
-"""``cartdock train``: one option per `TrainConfig` field, plus --out, --export and --throughput."""
+"""``cartdock train``: one option per `TrainConfig` field, plus --out, --force, --no-progress, --export
+and --throughput."""
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import asdict, fields
 from pathlib import Path
+
+import gymnasium as gym
 
 from controllers.policy_io import ALGOS
 from dock_env.env import OBSERVATION_MODES
@@ -17,7 +20,6 @@ from experiments.training.tune_cli import add_tune_arguments, check_tune_options
 
 _HELP = {
     "algo": "stable-baselines3 algorithm",
-    "observation": "env observation mode: estimate (7 floats), scan (lidar ranges) or goal (Dict, for HER)",
     "env_id": "the CartDock version trained on (its reward; CartDock-v2: accuracy, smoothness, timeout)",
     "reward": "comma-separated RewardSpec overrides FIELD=VALUE, e.g. time_penalty=0.03,accuracy_bonus=5",
     "randomize": "comma-separated per-episode ranges TARGET.FIELD=LOW:HIGH (targets robot, lidar, episode), e.g. "
@@ -70,7 +72,7 @@ _HELP = {
     "sac_batch_size": "SAC: minibatch size",
     "train_freq": "SAC: env steps between updates",
     "gradient_steps": "SAC: gradient steps per update",
-    "eval_freq": "timesteps between evaluations (0: off)",
+    "eval_freq": "timesteps between evaluations (0: off; default: a tenth of --timesteps, about 10 evaluations)",
     "eval_episodes": "episodes per evaluation",
     "checkpoint_freq": "timesteps between checkpoints (0: off)",
     "torch_threads": "torch CPU threads",
@@ -87,12 +89,27 @@ def _tuple_parser(kind):
     return parse
 
 
+def _observation_help(env_id: str) -> str:
+    """The --obs help, with the length of ``env_id``'s estimate observation read from the env."""
+    env = gym.make(env_id, observation="estimate", localizer=None)
+    size = env.observation_space.shape[0]
+    env.close()
+    return f"env observation mode: estimate ({size} floats in {env_id}), scan (lidar ranges) or goal (Dict, for HER)"
+
+
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
-    """One option per TrainConfig field (``--obs`` for ``observation``), plus --out and --export."""
+    """One option per TrainConfig field (``--obs`` for ``observation``), plus --out, --force,
+    --no-progress, --export and --throughput (and the --tune group)."""
     parser.add_argument("--out", required=True,
                         help="output directory: model.zip, model.json, train.json, logs/ (progress.csv, and "
                              "TensorBoard event files with the tensorboard extra installed), eval/, best/, "
-                             "checkpoints/")
+                             "checkpoints/; one that holds a previous run's is refused unless --force")
+    parser.add_argument("--force", action="store_true",
+                        help="delete a previous run's outputs in --out first (only those files and folders); "
+                             "with --tune: delete the sweep already in --out and start over (needed when it "
+                             "holds another one)")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar (on stderr) while training")
     parser.add_argument("--export", default=None, metavar="STEM",
                         help="also write the policy to STEM.zip and STEM.json, e.g. "
                              "controllers/policies/ppo_cartdock")
@@ -108,6 +125,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
             kwargs["choices"] = ALGOS
         elif f.name == "observation":
             kwargs["choices"] = OBSERVATION_MODES
+            kwargs["help"] = _observation_help(defaults.env_id)
         elif f.name == "features":
             kwargs["choices"] = FEATURE_NETWORKS
         if isinstance(default, bool):
@@ -115,8 +133,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
         elif isinstance(default, tuple):
             kind = {"net_arch": int, "cnn_channels": int, "residual": float}.get(f.name, str)
             parser.add_argument(flag, type=_tuple_parser(kind), **kwargs)
-        else:
-            parser.add_argument(flag, type=type(default), **kwargs)
+        else:  # a None default: eval_freq, an int
+            parser.add_argument(flag, type=int if default is None else type(default), **kwargs)
     add_tune_arguments(parser)
     parser.epilog = ("The shipped policy: see controllers/policies/README.md for its exact command.")
 
@@ -141,11 +159,14 @@ def main_train(args: argparse.Namespace) -> int:
               f"{args.throughput} runs of {config.timesteps} steps ({record['train_steps_per_s']}); "
               f"env alone {record['env_steps_per_s_median']:.0f} steps/s")
         return 0
-    record = train(config, args.out, export=args.export, verbose=False)
+    record = train(config, args.out, export=args.export, force=args.force, progress=not args.no_progress)
     success = record["final_eval_success_rate"]
     print(f"trained {record['timesteps']} steps in {record['wall_time_s']:.0f} s "
-          f"({record['steps_per_s']:.0f} steps/s); last evaluation success rate: "
+          f"({record['steps_per_s']:.0f} steps/s; evaluations {record['eval_time_s']:.0f} s of it); "
+          "last evaluation success rate: "
           f"{'-' if success is None else f'{100 * success:.0f} %'}")
+    best = Path(args.out) / "best" / "best_model.zip"
     print(f"wrote {args.out}/model.zip, model.json" + (", model.vecnormalize.pkl" if config.normalize else "")
+          + (", best/best_model.zip (the best evaluation's policy)" if best.is_file() else "")
           + (f"; exported {args.export}.zip" if args.export else ""))
     return 0

@@ -76,7 +76,7 @@ class TrainConfig:
     train_freq: int = bounded(1, ge=1)
     gradient_steps: int = bounded(1, ge=1)
     # logging
-    eval_freq: int = bounded(100_000, ge=0)  # timesteps between evaluations (0: none)
+    eval_freq: int | None = bounded(None, ge=0, kind=int, optional=True)  # 0: none; None: see eval_interval
     eval_episodes: int = bounded(24, ge=1)
     checkpoint_freq: int = bounded(250_000, ge=0)  # timesteps between checkpoints (0: none)
     torch_threads: int = bounded(1, ge=1)
@@ -126,6 +126,13 @@ class TrainConfig:
         reward_spec(self)
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
             raise ValueError(f"TrainConfig.net_arch must be positive ints, got {self.net_arch!r}")
+
+    @property
+    def eval_interval(self) -> int:
+        """Timesteps (env steps, all training envs together) between evaluations: ``eval_freq``, or
+        by default (None) a tenth of ``timesteps`` (at least 1), so a run of any length evaluates
+        about 10 times; 0: no evaluation."""
+        return max(1, self.timesteps // 10) if self.eval_freq is None else self.eval_freq
 
     def command(self, out: str | Path, export: str | Path | None = None) -> str:
         """The ``cartdock train`` command line that reproduces this config (every non-default field)."""

@@ -52,6 +52,7 @@ class CurriculumEnv(gym.Env):
         first = cast(CartDockEnv, self.envs[0].unwrapped)
         self.observation_space, self.action_space = self.envs[0].observation_space, self.envs[0].action_space
         self.observation_mode, self.task, self.robot = first.observation_mode, first.task, first.robot
+        self.estimate_space = first.estimate_space  # what a bound controller checks its input against
         self.lidar = first.lidar_spec
         self.dt = first.dt
         self.start_y_max, self.start_yaw_max = start_y_max, start_yaw_max

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -22,7 +23,12 @@ from experiments.training.build import (
     scan_extractor_record,
 )
 from experiments.training.config import TrainConfig, residual_base, reward_spec, train_config_record
+from experiments.training.progress import progress_bar, reporting_eval_callback
 from experiments.training.randomization import parse_ranges
+
+# what a training run writes into its output directory (files, then folders)
+TRAIN_OUTPUTS = ("model.zip", "model.json", "model.vecnormalize.pkl", "train.json", "best", "eval", "checkpoints",
+                 "logs")
 
 
 def tensorboard_available() -> bool:
@@ -70,9 +76,35 @@ def save_policy(stem: str | Path, model, venv, config: TrainConfig, extra: dict 
     return write_policy(stem, model, record, venv if config.normalize else None, vecnormalize=vecnormalize)
 
 
+def previous_run(out: str | Path) -> list[str]:
+    """The `TRAIN_OUTPUTS` of an earlier run present in ``out``, in that order (folders as ``name/``)."""
+    out = Path(out)
+    return [name + ("/" if (out / name).is_dir() else "") for name in TRAIN_OUTPUTS if (out / name).exists()]
+
+
+def clear_previous_run(out: str | Path, force: bool) -> None:
+    """ValueError naming ``out`` and the outputs of an earlier run found in it (`previous_run`), or,
+    with ``force``, delete exactly those (nothing else in ``out``)."""
+    out, found = Path(out), previous_run(out)
+    if found and not force:
+        raise ValueError(f"{out} holds a previous training run ({', '.join(found)}); use another --out, or --force "
+                         "to delete those and train again")
+    for name in found:
+        path = out / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+
+
 def train(config: TrainConfig, out: str | Path, export: str | Path | None = None, verbose: bool = True,
-          after_eval=None, resume: str | Path | None = None) -> dict:
+          after_eval=None, resume: str | Path | None = None, force: bool = False, progress: bool = False) -> dict:
     """Train, evaluate during training, save and (optionally) export; returns the train.json record.
+
+    ``out`` must not hold a previous run's outputs (`TRAIN_OUTPUTS`; ValueError) unless ``force``,
+    which deletes them first. Evaluations: every ``config.eval_interval`` timesteps (counted over
+    all training envs), each printed as one line on stdout with ``verbose``
+    (`progress.evaluation_line`); ``progress``: a progress bar on stderr.
 
     ``after_eval``: an SB3 callback run after every evaluation (EvalCallback's
     ``callback_after_eval``; its ``parent`` is the EvalCallback). ``resume``: the stem of a policy
@@ -80,10 +112,11 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
     on from its weights, normalisation statistics and timestep count up to ``config.timesteps``
     (the envs and the random streams start afresh; a SAC replay buffer starts empty)."""
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
 
     out = Path(out)
+    clear_previous_run(out, force)
     out.mkdir(parents=True, exist_ok=True)
     command = config.command(out, export)
     venv = build_vec_env(config, config.n_envs, training=True)
@@ -94,22 +127,21 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
             venv = normalize(config, venv, training=True)
         model = build_model(config, venv)
     formats = ["csv"] + (["tensorboard"] if tensorboard_available() else [])
-    if verbose:
-        formats.insert(0, "stdout")
     model.set_logger(configure(str(out / "logs"), formats))
     saver = policy_saver(config, venv, command)
-    callbacks = [curriculum_callback()(config.timesteps)]
-    eval_env = None
-    if config.eval_freq:
+    callbacks = [curriculum_callback()(config.timesteps)] + ([progress_bar(config.timesteps)] if progress else [])
+    eval_env = evaluation = None
+    if config.eval_interval:
         eval_env = build_vec_env(config, 1, training=False)
         if config.normalize:
             eval_env = normalize(config, eval_env, training=False)
         eval_env.seed(config.seed + 10_000)
-        callbacks.append(EvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
-                                      eval_freq=max(1, config.eval_freq // config.n_envs),
-                                      log_path=str(out / "eval"), deterministic=True, verbose=0,
-                                      callback_on_new_best=saver(out / "best" / "best_model"),
-                                      callback_after_eval=after_eval))
+        # EvalCallback counts its calls, one per step of all n_envs training envs together
+        evaluation = reporting_eval_callback(
+            verbose, eval_env=eval_env, n_eval_episodes=config.eval_episodes,
+            eval_freq=max(1, config.eval_interval // config.n_envs), log_path=str(out / "eval"), deterministic=True,
+            verbose=0, callback_on_new_best=saver(out / "best" / "best_model"), callback_after_eval=after_eval)
+        callbacks.append(evaluation)
     if config.checkpoint_freq:
         callbacks.append(saver(out / "checkpoints" / "model", every=config.checkpoint_freq))
     start = time.perf_counter()
@@ -120,7 +152,8 @@ def train(config: TrainConfig, out: str | Path, export: str | Path | None = None
               "timesteps": int(model.num_timesteps),
               "steps_per_s": model.num_timesteps / wall, "torch_threads": torch.get_num_threads(),
               "vec_env": config.vec_env, "n_envs": config.n_envs,
-              "log_formats": [f for f in formats if f != "stdout"],
+              "eval_interval": config.eval_interval,
+              "eval_time_s": evaluation.eval_time_s if evaluation is not None else 0.0, "log_formats": formats,
               "final_eval_success_rate": _last_eval_success(out)}
     if resume is not None:
         record["resumed_from"] = str(resume)

@@ -7,7 +7,7 @@ import json
 
 from experiments.training.config import TrainConfig
 
-TUNE_OPTIONS = ("space", "jobs", "address", "metric", "force")  # meaningful with --tune only
+TUNE_OPTIONS = ("space", "jobs", "address", "metric")  # meaningful with --tune only
 JOBS = 2
 
 
@@ -31,8 +31,6 @@ def add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--metric", default=None, choices=RANK_METRICS,
                        help=f"what ranks the trials (their last evaluation; default: {RANK_METRICS[0]}); the other "
                             "breaks ties")
-    group.add_argument("--force", action="store_true",
-                       help="delete the sweep already in DIR and start over (needed when DIR holds another one)")
 
 
 def check_tune_options(args: argparse.Namespace) -> None:

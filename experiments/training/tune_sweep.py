@@ -76,9 +76,9 @@ def import_tune():
 
 def check_base(base: TrainConfig) -> None:
     """What every trial needs of the shared options: evaluations (the metrics) within the run, one process."""
-    if not 0 < base.eval_freq <= base.timesteps:
+    if not 0 < base.eval_interval <= base.timesteps:
         raise ValueError(f"--tune needs 0 < eval_freq <= timesteps (trials report their evaluations), got "
-                         f"eval_freq={base.eval_freq}, timesteps={base.timesteps}")
+                         f"eval_freq={base.eval_interval}, timesteps={base.timesteps}")
     if base.vec_env != "dummy":
         raise ValueError("--tune runs each trial's envs in its own process: vec_env must be 'dummy'")
 
