@@ -9,7 +9,9 @@
 - every ``DIR/figures/*.png`` (and ``DIR/figures_<condition>/*.png``), embedded in the HTML as
   base64 (the Markdown links to the files), each with a caption from :data:`FIGURE_CAPTIONS`.
 
-and writes the HTML (and the Markdown beside it) atomically. Per condition: the headline table of
+and writes the HTML (and the Markdown beside it) atomically. A study on the paper's protocol opens
+with the verdict on each of the paper's claims (`experiments.analysis.claims.verdicts`) over the
+trials of that protocol in ``DIR/trials.csv``. Per condition: the headline table of
 our results beside the paper's, which statistics to read (the ANOVA or, when its assumptions fail,
 the robust tests), the figures, then the details: success rates with Wilson intervals, error
 statistics, error reduction, assumption checks, the ANOVA, the robust tests, simple main effects,
@@ -32,7 +34,9 @@ import pandas as pd
 
 from experiments.analysis import paper_reference as paper
 from experiments.analysis import stats
+from experiments.analysis.claims import verdicts
 from experiments.runner.files import write_atomic
+from experiments.runner.outputs import TRIALS_CSV
 
 REPORT_HTML = "report.html"
 REPORT_MD = "report.md"
@@ -76,6 +80,8 @@ FIGURE_CAPTIONS: dict[str, str] = {
 HEADLINE_SECTIONS = ("Success rate", "Error reduction", "Accuracy", "Time per step", "ANOVA assumptions",
                      "Two-way ANOVA", "ART ANOVA")
 MANIFEST_VERSIONS = ("python", "cartdock", "numpy", "scipy", "statsmodels", "gymnasium", "pymunk", "torch")
+#: The trials of the paper's protocol: these values of the trials columns (where the table has the column).
+PAPER_PROTOCOL = {"condition": "paper", "profile": "ideal", "deskew": "False", "variant": "", "prior": "False"}
 
 
 @dataclass
@@ -531,10 +537,35 @@ def _manifest(doc: Document, results: Path) -> None:
                 text, "manifest.json")
 
 
+def paper_protocol(trials: pd.DataFrame) -> pd.DataFrame:
+    """The rows of ``trials`` run on the paper's protocol (:data:`PAPER_PROTOCOL`)."""
+    keep = pd.Series(True, index=trials.index)
+    for column, value in PAPER_PROTOCOL.items():
+        if column in trials.columns:
+            keep &= trials[column].astype("string").fillna("") == value
+    return trials[keep]
+
+
+def _claims_verdict(doc: Document, results: Path) -> None:
+    """The paper's claims, one line each (`experiments.analysis.claims.verdicts`), on the GR/PID and
+    CL/PID trials of its protocol in ``results/trials.csv``; nothing when there are none."""
+    path = results / TRIALS_CSV
+    if not path.exists():
+        return
+    lines = verdicts(paper_protocol(pd.read_csv(path)))
+    if all(v.holds is None for v in lines):
+        return
+    doc.h(2, "Verdict: the paper's claims on our trials")
+    doc.p("GR and CL with PID on the paper's protocol; rates with their Wilson 95 % intervals, errors as the "
+          "largest |error| at the stop.")
+    doc.ul([v.line() for v in lines])
+
+
 def protocol_sections(doc: Document, results: Path, *, figures: bool = True) -> None:
-    """The sections of a study on the paper's protocol: what it reproduces, then one section per
-    condition (``summary*.json``, or summaries recomputed from ``trials.csv``), each with its
-    figures unless ``figures`` is False (a study that draws its own)."""
+    """The sections of a study on the paper's protocol: the verdict on the paper's claims, what it
+    reproduces, then one section per condition (``summary*.json``, or summaries recomputed from
+    ``trials.csv``), each with its figures unless ``figures`` is False (a study that draws its own)."""
+    _claims_verdict(doc, results)
     doc.p("Reproduction of the docking study of Chinchilla et al. (RA-L 2025, sec. V): GR vs CL in the "
           "SC, SW, DC and TW scenarios. Errors are the robot's signed pose in the stop frame S when it stops.")
     for cond, summary in _summaries(results):
@@ -582,5 +613,6 @@ def write_report(results_dir: str | os.PathLike[str], study: Any = None, *, mark
     return path
 
 
-__all__ = ["FIGURE_CAPTIONS", "REPORT_HTML", "REPORT_MD", "Document", "build_report", "condition_figures",
-           "figure_caption", "manifest_summary", "protocol_sections", "write_report"]
+__all__ = ["FIGURE_CAPTIONS", "PAPER_PROTOCOL", "REPORT_HTML", "REPORT_MD", "Document", "build_report",
+           "condition_figures", "figure_caption", "manifest_summary", "paper_protocol", "protocol_sections",
+           "write_report"]

@@ -50,16 +50,19 @@ class PaperStudy:
                 "robot": asdict(RobotSpec()), "lidar": asdict(LidarSpec()), "task": asdict(TaskSpec())}
 
     def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
+        from experiments.analysis.claims import verdicts
         from experiments.reporting.snapshots import plot_recognition
 
         summary = summarize_parts(trials, out, method="gr", baseline="cl", timing=timing)["paper"]
         plot_recognition(out / "figures" / "recognition.png", seed=options.seed)
-        return summary
+        return {**summary, "claims": [v.line() for v in verdicts(trials)]}
 
     def headline(self, summary: dict) -> str:
+        """The table of ours beside the paper, then the verdict on each of the paper's claims."""
         from experiments.analysis import stats
 
-        return stats.format_comparison(summary)
+        return (stats.format_comparison(summary) + "\nThe paper's claims on our trials\n"
+                + "".join(f"  {line}\n" for line in summary["claims"]))
 
     def report(self, doc, out: Path) -> None:
         from experiments.reporting.report import protocol_sections
