@@ -11,7 +11,7 @@ STAMP := $(VENV)/.cartdock-installed
 CONSTRAINT_FLAG := $(if $(CONSTRAINTS),-c $(CONSTRAINTS),)
 OUT ?= results/paper
 
-.PHONY: setup run test test-slow lint bench clean
+.PHONY: setup run test test-slow lint bench docs mutation clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@echo "Installing cartdock and its dependencies into $(VENV) (pip's output follows)"
@@ -37,6 +37,14 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/cartdock bench --out results/bench
+
+# one-line mutations of the core rules (success, stop frame, drive, statistics), each killed by its tests
+mutation: $(STAMP)
+	$(BIN)/python tests/mutation/check.py
+
+docs: $(STAMP)
+	$(BIN)/pip install $(CONSTRAINT_FLAG) -e ".[docs]"
+	$(BIN)/mkdocs build --strict
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

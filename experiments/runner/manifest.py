@@ -68,11 +68,7 @@ def check_resumable(out: Path, record: dict) -> tuple[dict | None, int | None]:
     """(the manifest already in ``out`` or None for a new folder, the saved trial count if this run
     extends it else None). ValueError naming what differs for a folder of another study, another
     configuration or a trial list that drops saved trials."""
-    for folder in (out, *out.parents):
-        if folder.exists():
-            if not folder.is_dir():
-                raise NotADirectoryError(f"{folder} is not a directory (out: {out})")
-            break
+    check_folder(out)
     path = out / MANIFEST_JSON
     if not path.is_file():
         saved = list((out / TRIALS_DIR).glob("*.json"))
@@ -100,6 +96,15 @@ def check_resumable(out: Path, record: dict) -> tuple[dict | None, int | None]:
                      "--out, or --force to delete its results and start over")
 
 
+def check_folder(out: Path) -> None:
+    """NotADirectoryError naming the first of ``out`` and its parents that exists and is not a folder."""
+    for folder in (out, *out.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise NotADirectoryError(f"{folder} is not a directory (out: {out})")
+            break
+
+
 @contextlib.contextmanager
 def folder_lock(out: Path) -> Iterator[None]:
     """Hold ``out/.lock`` while a run writes into ``out``: a second run into the same folder is
@@ -108,6 +113,8 @@ def folder_lock(out: Path) -> Iterator[None]:
     The lock is an ``flock`` on the open file, so the kernel releases it however this process ends
     (return, exception, Ctrl-C, ``kill``, even ``kill -9``); the file itself stays, naming the last
     holder."""
+    out = Path(out)
+    check_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     try:

@@ -25,7 +25,7 @@ import pandas as pd
 from experiments.runner.backends import Backend, make_backend
 from experiments.runner.files import write_json
 from experiments.runner.interrupts import SigintGuard
-from experiments.runner.manifest import check_resumable, folder_lock, study_record
+from experiments.runner.manifest import check_resumable, study_record
 from experiments.runner.outputs import MANIFEST_JSON
 from experiments.runner.provenance import manifest
 from experiments.runner.spec import TrialSpec, spec_record
@@ -146,8 +146,8 @@ def run_recorded(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, *, 
 
     ``out`` must be new, hold the same study (same ``name``, ``config`` and trial list, seeds
     included) or a part of it (an extension: every saved trial is in ``specs``), else ValueError
-    naming what differs (`experiments.runner.store.clear_results` starts over). A second run into
-    ``out`` while one holds it is refused, naming the holder. The git commit is recorded per run,
+    naming what differs (`experiments.runner.store.clear_results` starts over). The caller holds
+    ``out``'s lock (`experiments.runner.manifest.folder_lock`). The git commit is recorded per run,
     not compared: a resumed study lists every commit it ran on. ``backend`` and ``address`` are
     recorded per run, not compared, since they change no result.
 
@@ -157,40 +157,39 @@ def run_recorded(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, *, 
     out = Path(out)
     make_backend(backend, address)  # refuse a bad backend before the folder is touched
     study = study_record(name, config, [spec_record(asdict(s)) for s in specs])
-    with folder_lock(out):
-        previous, extended_from = check_resumable(out, study)
-        runs = list((previous or {}).get("runs", []))
-        todo = len(pending_trials(specs, out))
-        this_run = {"started": datetime.now(UTC).isoformat(timespec="seconds"), "jobs": jobs, "backend": backend,
-                    "trials_to_run": todo, "trials_run": 0, "wall_time_s": 0.0, "status": "running"}
-        if extended_from is not None:
-            this_run["extended_from"] = extended_from
-            print(f"note: extending the study in {out} from {extended_from} to {len(specs)} trials; the saved "
-                  "ones are kept", file=sys.stderr)
-        record = manifest(**study, n_trials=len(specs), runs=[*runs, this_run])
-        this_run["git_commit"] = record["git_commit"]
-        commits = sorted({r.get("git_commit") for r in runs if r.get("trials_run")} - {record["git_commit"]})
-        if todo and commits:
-            print(f"note: {out} holds trials run at commit {', '.join(commits)}; this run is at "
-                  f"{record['git_commit']} (every run is listed in {MANIFEST_JSON})", file=sys.stderr)
+    previous, extended_from = check_resumable(out, study)
+    runs = list((previous or {}).get("runs", []))
+    todo = len(pending_trials(specs, out))
+    this_run = {"started": datetime.now(UTC).isoformat(timespec="seconds"), "jobs": jobs, "backend": backend,
+                "trials_to_run": todo, "trials_run": 0, "wall_time_s": 0.0, "status": "running"}
+    if extended_from is not None:
+        this_run["extended_from"] = extended_from
+        print(f"note: extending the study in {out} from {extended_from} to {len(specs)} trials; the saved "
+              "ones are kept", file=sys.stderr)
+    record = manifest(**study, n_trials=len(specs), runs=[*runs, this_run])
+    this_run["git_commit"] = record["git_commit"]
+    commits = sorted({r.get("git_commit") for r in runs if r.get("trials_run")} - {record["git_commit"]})
+    if todo and commits:
+        print(f"note: {out} holds trials run at commit {', '.join(commits)}; this run is at "
+              f"{record['git_commit']} (every run is listed in {MANIFEST_JSON})", file=sys.stderr)
 
-        def save_manifest(status: str, ran: int, wall: float) -> None:
-            this_run.update(status=status, trials_run=ran, wall_time_s=wall)
-            record["wall_time_s"] = sum(float(r.get("wall_time_s") or 0.0) for r in record["runs"])
-            write_json(out / MANIFEST_JSON, record)
+    def save_manifest(status: str, ran: int, wall: float) -> None:
+        this_run.update(status=status, trials_run=ran, wall_time_s=wall)
+        record["wall_time_s"] = sum(float(r.get("wall_time_s") or 0.0) for r in record["runs"])
+        write_json(out / MANIFEST_JSON, record)
 
-        save_manifest("running", 0, 0.0)
-        start = time.perf_counter()
-        try:
-            trials = run_trials(specs, out, jobs=jobs, progress=progress, backend=backend, address=address)
-        except StudyInterrupted as stop:
-            save_manifest("interrupted", stop.saved - (len(specs) - todo), time.perf_counter() - start)
-            raise
-        except BaseException:
-            save_manifest("failed", len(specs) - len(pending_trials(specs, out)) - (len(specs) - todo),
-                          time.perf_counter() - start)
-            raise
-        wall_s = time.perf_counter() - start
-        save_manifest("done", todo, wall_s)
+    save_manifest("running", 0, 0.0)
+    start = time.perf_counter()
+    try:
+        trials = run_trials(specs, out, jobs=jobs, progress=progress, backend=backend, address=address)
+    except StudyInterrupted as stop:
+        save_manifest("interrupted", stop.saved - (len(specs) - todo), time.perf_counter() - start)
+        raise
+    except BaseException:
+        save_manifest("failed", len(specs) - len(pending_trials(specs, out)) - (len(specs) - todo),
+                      time.perf_counter() - start)
+        raise
+    wall_s = time.perf_counter() - start
+    save_manifest("done", todo, wall_s)
     return trials, {"wall_time_s": record["wall_time_s"], "wall_time_this_run_s": wall_s,
                     "trials_run_this_run": todo, "study_trials": len(specs), "runs": len(record["runs"])}

@@ -139,10 +139,12 @@ def options_for(study: Any, **values: Any) -> argparse.Namespace:
 def run(study: Any, options: argparse.Namespace | None = None, **values: Any) -> dict:
     """Run ``study`` (a `Study` or its name) end to end into ``options.out``: its trials (resuming
     what is saved there, extending a folder whose saved trials the list contains, refusing one of
-    another study or configuration), its analysis and the report; return its summary.
+    another study or configuration), its analysis and the report; return its summary. The folder
+    is locked meanwhile: a second run into it is refused, naming the holder.
 
     ``options``: a namespace as the CLI parses it; or keywords (`options_for`)."""
     from experiments.reporting.report import write_report
+    from experiments.runner.manifest import folder_lock
     from experiments.runner.outputs import TRIAL_OUTPUTS
     from experiments.runner.run import run_recorded
     from experiments.runner.store import clear_results
@@ -152,13 +154,14 @@ def run(study: Any, options: argparse.Namespace | None = None, **values: Any) ->
     if options.seed is None:
         options.seed = getattr(study, "default_seed", 0)
     out = Path(options.out)
-    if options.force:
-        removed = clear_results(out, (*TRIAL_OUTPUTS, *study.outputs))
-        if removed:
-            print(f"--force: deleted {removed} result files from {out}", file=sys.stderr)
-    specs = study.trials(options)
-    trials, timing = run_recorded(specs, out, options.jobs, name=study.name, config=study.config(options),
-                                  progress=options.progress, backend=options.backend, address=options.address)
-    summary = study.analyse(trials, out, options, timing)
-    write_report(out, study)
+    specs, config = study.trials(options), study.config(options)  # bad options fail before the folder is touched
+    with folder_lock(out):  # a second run into ``out`` is refused, naming this one
+        if options.force:
+            removed = clear_results(out, (*TRIAL_OUTPUTS, *study.outputs))
+            if removed:
+                print(f"--force: deleted {removed} result files from {out}", file=sys.stderr)
+        trials, timing = run_recorded(specs, out, options.jobs, name=study.name, config=config,
+                                      progress=options.progress, backend=options.backend, address=options.address)
+        summary = study.analyse(trials, out, options, timing)
+        write_report(out, study)
     return {**summary, **{k: v for k, v in timing.items() if k not in summary}}

@@ -152,7 +152,7 @@ def test_bad_arguments_give_clear_errors(tmp_path, tiny_ppo):
     with pytest.raises(ValueError, match="unknown scenario"):
         TrainConfig(scenarios=("SC", "XX"))
     with pytest.raises(SystemExit):
-        build_parser().parse_args(["train", "--algo", "dqn", "--out", str(tmp_path)])
+        build_parser("train").parse_args(["train", "--algo", "dqn", "--out", str(tmp_path)])
     policy = controllers.make("ppo", path=out / "model.zip").bind(DEFAULT_ENV)
     for bad in (np.zeros(6), np.zeros((2, 9)), np.zeros((2, 3, 7))):
         with pytest.raises(ValueError, match="shape"):
@@ -163,7 +163,7 @@ def test_train_command_round_trips_through_the_cli(tmp_path):
     config = TrainConfig(timesteps=1234, seed=5, scenarios=("SC", "TW"), curriculum=False, deadzone=0.25,
                          net_arch=(32, 32), learning_rate=1e-3)
     argv = shlex.split(config.command(tmp_path))[1:]
-    assert config_from_args(build_parser().parse_args(argv)) == config
+    assert config_from_args(build_parser("train").parse_args(argv)) == config
 
 
 def test_the_policy_waits_for_its_first_estimate_and_stops_when_lost(tiny_ppo):
@@ -306,7 +306,7 @@ def test_policies_are_parsed_into_unique_labels():
         parse_policies(["my-run=runs/a/model.zip"])
     with pytest.raises(ValueError, match="LABEL=PATH"):
         parse_policies(["fast="])
-    args = build_parser().parse_args(["learned", "--set", "paper,robustness", "--families", "wall_gap,clutter",
+    args = build_parser("learned").parse_args(["learned", "--set", "paper,robustness", "--families", "wall_gap,clutter",
                                       "--policy", "shipped", "--policy", "a=x.zip"])
     assert args.set == ["paper", "robustness"] and args.families == ["wall_gap", "clutter"]
     assert args.policy == ["shipped", "a=x.zip"]

@@ -13,7 +13,7 @@ from experiments import cli
 from experiments.runner.conditions import build_trials
 from experiments.runner.run import run_trials
 from experiments.runner.spec import trial_seed
-from experiments.studies.paper import run_paper
+from experiments import studies
 
 TIMING = ["loc_ms_median"]  # wall-clock time: the only column allowed to differ between runs
 
@@ -58,10 +58,10 @@ def test_resume_skips_finished_trials(tmp_path, monkeypatch):
     run_trials(specs[:5], tmp_path, progress=False)
     first = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "trials").iterdir()}
     ran = []
-    import experiments.runner.trial as protocol
+    import experiments.runner.run as runner
 
-    real = protocol.run_one
-    monkeypatch.setattr(protocol, "run_one", lambda spec: ran.append(spec.trial_id) or real(spec))
+    real = runner.run_one
+    monkeypatch.setattr(runner, "run_one", lambda spec: ran.append(spec.trial_id) or real(spec))
     table = run_trials(specs, tmp_path, progress=False)
     assert sorted(ran) == sorted(s.trial_id for s in specs[5:])
     assert all((tmp_path / "trials" / n).stat().st_mtime_ns == t for n, t in first.items())
@@ -69,7 +69,7 @@ def test_resume_skips_finished_trials(tmp_path, monkeypatch):
 
 
 def test_a_run_killed_midway_leaves_no_corrupt_file_and_resumes(tmp_path):
-    code = ("from experiments.runner.trial import build_trials, run_trials\n"
+    code = ("from experiments.runner.conditions import build_trials\nfrom experiments.runner.run import run_trials\n"
             f"run_trials(build_trials(localizers=['oracle'], controllers_=['pid'], reps=6), r'{tmp_path}', "
             "progress=False)\n")
     proc = subprocess.Popen([sys.executable, "-c", code])
@@ -89,7 +89,7 @@ def test_a_run_killed_midway_leaves_no_corrupt_file_and_resumes(tmp_path):
 
 
 def test_reduced_paper_protocol_end_to_end(tmp_path):
-    summary = run_paper(tmp_path, quick=True, jobs=2, progress=False)
+    summary = studies.run("paper", out=tmp_path, quick=True, jobs=2)
     trials = pd.read_csv(tmp_path / "trials.csv")
     assert len(trials) == 16 and set(trials["localizer"]) == {"gr", "cl"}
     for column in ["scenario", "localizer", "controller", "start_y_mm", "start_yaw_deg", "rep", "seed", "success",
@@ -143,7 +143,7 @@ def test_a_learned_controllers_policy_path_reaches_the_trial():
 def test_a_pool_of_learned_trials_runs_after_the_parent_used_torch_threads(tmp_path):
     """Forked workers inheriting a parent's torch thread pool once hung at their first policy step."""
     code = ("import torch; torch.set_num_threads(2); (torch.ones(400, 400) @ torch.ones(400, 400)).sum(); "
-            "from experiments.runner.trial import build_trials, run_trials; "
+            "from experiments.runner.conditions import build_trials; from experiments.runner.run import run_trials; "
             "specs = build_trials(localizers=['oracle'], controllers_=['ppo'], scenarios=['SC', 'DC'], reps=2, "
             "starts=1); "
             f"print(int(run_trials(specs, {str(tmp_path)!r}, jobs=2, progress=False)['success'].sum()))")

@@ -12,12 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from experiments import cli
+from experiments import cli, studies
 from experiments.reporting import report
 from experiments.runner.conditions import build_trials
 from experiments.runner.run import run_trials
 from experiments.runner.store import clear_results, pending_trials, written_outputs
-from experiments.studies.paper import run_paper
+from experiments.runner.manifest import LOCK_FILE
+from experiments.runner.outputs import TRIAL_OUTPUTS
 
 ROOT = Path(__file__).resolve().parents[2]
 SAVED_LINE = re.compile(r"^(\d+)/(\d+) trials saved in (.+); re-run the same command to resume$")
@@ -143,7 +144,7 @@ def test_an_interrupted_study_resumes_and_reports_both_parts(tmp_path):
     out = tmp_path / "run"
     saved = _interrupt(out, group=False, after_trials=3, extra=("--quick",), total=16)["saved"]
     assert 3 <= saved < 16
-    assert cli.main(["paper", "--out", str(out), "--no-progress"]) == 2  # not --quick: another study, refused
+    assert cli.main(["paper", "--out", str(out), "--quick", "--seed", "1", "--no-progress"]) == 2  # other seeds: refused
     proc = subprocess.run([sys.executable, "-m", "experiments.cli", "paper", "--out", str(out), "--quick",
                            "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
@@ -170,7 +171,8 @@ def done(tmp_path_factory):
 
 
 def _state(out: Path) -> dict:
-    return {p.relative_to(out): p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    """The results files' modification times (the lock, which every run takes, aside)."""
+    return {p.relative_to(out): p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.name != LOCK_FILE}
 
 
 def test_the_closing_message_lists_every_file_written(done):
@@ -180,36 +182,80 @@ def test_the_closing_message_lists_every_file_written(done):
     for name in ("manifest.json", "trials/", "trials.csv", "trajectories.csv", "summary.json", "figures/",
                  "report.html", "report.md"):
         assert name in listed
-    assert listed.endswith(", ".join(written_outputs(out)))
+    assert listed.endswith(", ".join(written_outputs(out, (*TRIAL_OUTPUTS, *studies.get('paper').outputs))))
 
 
 def test_every_file_in_a_results_folder_is_in_the_outputs_table(done):
     out, _ = done
-    names = [pattern for pattern, _ in OUTPUTS]
+    names = [o.pattern for o in (*TRIAL_OUTPUTS, *studies.get("paper").outputs)]
     assert report.REPORT_HTML in names and report.REPORT_MD in names
     matched = {p for pattern in names for p in out.glob(pattern)}
-    assert {p for p in out.rglob("*") if p.is_file()} == matched
+    assert {p for p in out.rglob("*") if p.is_file()} - {out / LOCK_FILE} == matched  # --force keeps the lock
 
 
-def test_the_readme_lists_the_studys_outputs():
-    readme = (ROOT / "README.md").read_text()
-    for pattern, _ in OUTPUTS[:8]:
-        assert f"`{pattern.split('/')[0].replace('*', '')}" in readme, pattern
+def test_every_study_lists_its_outputs_with_a_line_each():
+    for name in studies.names():
+        study = studies.get(name)
+        assert study.name == name and study.summary
+        assert all(o.pattern and o.what for o in study.outputs), name
 
 
 @pytest.mark.parametrize("argv, differs", [
-    (["--seed", "1"], "base_seed 0 -> 1"),
-    (["--reps", "2"], "reps 3 -> 2"),
-    (["--localizer", "oracle"], "trial list 16 -> 24 trials"),
+    (["paper", "--seed", "1"], "base_seed 0 -> 1"),
+    (["filters"], "study paper -> filters"),
 ])
 def test_resuming_into_a_folder_made_differently_is_refused(done, capsys, argv, differs):
     out, _ = done
     before = _state(out)
-    assert cli.main(["paper", "--out", str(out), "--quick", "--no-progress", *argv]) == 2
+    assert cli.main([*argv, "--out", str(out), "--quick", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("cartdock: error: ") and differs in err[0], err
     assert "--force" in err[0]
     assert _state(out) == before  # nothing rerun, nothing rewritten
+
+
+def test_a_finished_study_is_extended_keeping_its_saved_trials(done, tmp_path, capsys):
+    """More localizers, controllers or repetitions: the saved trials are kept, only the new ones run,
+    and the manifest records the extension; the extended folder equals one made in one go."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(done[0], out)
+    before = {p.name: p.read_bytes() for p in (out / "trials").glob("*.json")}
+    assert cli.main(["paper", "--out", str(out), "--quick", "--no-progress", "--localizer", "oracle"]) == 0
+    captured = capsys.readouterr()
+    assert "ran 8 of 24 trials" in captured.out and "extending the study" in captured.err
+    after = {p.name: p.read_bytes() for p in (out / "trials").glob("*.json")}
+    assert {k: after[k] for k in before} == before and len(after) == 24
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["runs"][-1]["extended_from"] == 16 and manifest["n_trials"] == 24
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused_naming_the_holder(tmp_path):
+    from experiments.runner.manifest import folder_lock
+
+    with folder_lock(tmp_path):
+        code = ("import sys; from experiments import cli; "
+                f"sys.exit(cli.main(['paper', '--out', {str(tmp_path)!r}, '--quick', '--no-progress']))")
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert f"is in use by pid {os.getpid()}" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "manifest.json").exists()
+
+
+def test_the_folder_lock_is_released_when_its_holder_is_killed(tmp_path):
+    from experiments.runner.manifest import folder_lock
+
+    code = (f"from pathlib import Path; from experiments.runner.manifest import folder_lock\n"
+            f"with folder_lock(Path({str(tmp_path)!r})):\n    print('held', flush=True); input()\n")
+    holder = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    with pytest.raises(ValueError, match="is in use by pid"), folder_lock(tmp_path):
+        pass
+    holder.kill()
+    holder.wait()
+    with folder_lock(tmp_path):  # the kernel released the kill -9'd holder's lock
+        pass
 
 
 def test_a_folder_from_before_a_trial_field_was_added_resumes(done, tmp_path, capsys):
@@ -237,7 +283,7 @@ def test_a_no_op_rerun_keeps_the_total_wall_time(done, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(done[0], out)
     first = json.loads((out / "summary.json").read_text())
-    summary = run_paper(out, quick=True, jobs=2, progress=False)
+    summary = studies.run("paper", out=out, quick=True, jobs=2)
     assert summary["trials_run_this_run"] == 0 and summary["runs"] == 2
     assert summary["wall_time_s"] == pytest.approx(first["wall_time_s"] + summary["wall_time_this_run_s"])
     assert summary["wall_time_s"] > summary["wall_time_this_run_s"]
@@ -268,7 +314,7 @@ def test_clear_results_deletes_only_the_tables_files(tmp_path):
                  "report.md", "figures/readme.txt", "other.csv"):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text("x")
-    assert clear_results(tmp_path) == 6
+    assert clear_results(tmp_path, (*TRIAL_OUTPUTS, *studies.get("filters").outputs)) == 6
     left = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
     assert left == ["figures/readme.txt", "other.csv"]
     assert not (tmp_path / "trials").exists()
