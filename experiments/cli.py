@@ -22,6 +22,8 @@ TOOLS = {
     "train": ("train a stable-baselines3 docking policy (PPO or SAC)", "experiments.tools.commands:Train"),
     "report": ("one self-contained HTML report of a results folder", "experiments.tools.commands:Report"),
     "bench": ("env steps/s and localizer ms per scan, beside references", "experiments.tools.commands:Bench"),
+    "docs": ("rewrite the measured tables of docs/ and the README from results folders",
+             "experiments.tools.commands:Docs"),
     "demo": ("one docking episode written as PNG + GIF", "experiments.tools.commands:Demo"),
     "record": ("record simulated episodes as a ROS 2 bag (MCAP)", "experiments.tools.commands:Record"),
     "replay": ("localize the laser scans of any ROS 1/2 bag offline", "experiments.tools.commands:Replay"),
@@ -144,7 +146,8 @@ def closing(study, args: argparse.Namespace, summary: dict) -> str:
              if summary["runs"] > 1 else "")
     where = f"{args.jobs} jobs" + ("" if args.backend == "local" else f", {args.backend} backend")
     return (f"ran {k} of {n} trials in {summary['wall_time_this_run_s']:.1f} s ({n - k} already saved; "
-            f"{where}){total}\nwrote {args.out}/: {', '.join(written_outputs(args.out, (*TRIAL_OUTPUTS, *study.outputs)))}")
+            f"{where}){total}\nwrote {args.out}/: "
+            f"{', '.join(written_outputs(args.out, (*TRIAL_OUTPUTS, *study.outputs)))}")
 
 
 # What the commands raise for bad input: one line, exit status 2 (anything else is a bug: traceback).
@@ -184,9 +187,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         raise
     except Exception as exc:
-        from experiments.runner.backends import BackendLost
+        from experiments.runner.backends import BackendLostError
 
-        if isinstance(exc, BackendLost) and not (args is not None and args.traceback):
+        if isinstance(exc, BackendLostError) and not (args is not None and args.traceback):
             print(f"cartdock: error: {exc}; the trials saved so far stay saved: re-run the same command to resume",
                   file=sys.stderr)
             return 1

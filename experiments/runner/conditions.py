@@ -12,7 +12,8 @@ import numpy as np
 
 import controllers
 import dock_env
-from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS, LidarSpec
+from dock_env import PAPER_SCENARIOS, PAPER_START_OFFSETS, CartSpec, LidarSpec
+from dock_env.localization import make_localizer, parse_localizer_params, takes_lidar
 from dock_env.realism import PROFILES, realism_kwargs
 from experiments.runner import env_overrides
 from experiments.runner.spec import TrialSpec, check_choices, name_key, trial_seed
@@ -76,6 +77,18 @@ def make_env(spec: TrialSpec):
     lidar, task = specs.pop("lidar"), specs.pop("task")
     if spec.condition == "worn":
         specs["robot"] = replace(specs["robot"], **WORN_ROBOT)
-    return gym.make(dock_env.ENV_ID, scenario=spec.scenario, localizer=spec.localizer, deskew=spec.deskew,
-                    prior=spec.prior, **specs, **realism_kwargs(spec.profile, lidar=lidar, task=task))
+    kwargs = {**specs, **realism_kwargs(spec.profile, lidar=lidar, task=task)}
+    return gym.make(dock_env.ENV_ID, scenario=spec.scenario, localizer=trial_localizer(spec, kwargs),
+                    deskew=spec.deskew, prior=spec.prior, **kwargs)
+
+
+def trial_localizer(spec: TrialSpec, env_kwargs: dict):
+    """The ``localizer`` argument of a trial's env: its name, or with `TrialSpec.localizer_params` the
+    localizer made with them for the env's cart and lidar (as the env makes a named one)."""
+    if not spec.localizer_params:
+        return spec.localizer
+    params = parse_localizer_params(spec.localizer, spec.localizer_params.split(";"))
+    cart, lidar = env_kwargs.get("cart") or CartSpec(), env_kwargs.get("lidar")
+    return make_localizer(spec.localizer, cart, lidar if lidar is not None and takes_lidar(spec.localizer) else None,
+                          **params)
 

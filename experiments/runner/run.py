@@ -139,8 +139,8 @@ def run_trials(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, progr
 
 
 def run_recorded(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, *, name: str, config: dict,
-                 progress: bool = True, backend: str = "local", address: str | None = None
-                 ) -> tuple[pd.DataFrame, dict]:
+                 progress: bool = True, backend: str = "local", address: str | None = None,
+                 prepare: Callable[[], None] | None = None) -> tuple[pd.DataFrame, dict]:
     """Run ``specs`` into ``out`` (resuming what is saved there), keeping ``out/manifest.json``;
     return the trials table and this study's timing.
 
@@ -149,7 +149,8 @@ def run_recorded(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, *, 
     naming what differs (`experiments.runner.store.clear_results` starts over). The caller holds
     ``out``'s lock (`experiments.runner.manifest.folder_lock`). The git commit is recorded per run,
     not compared: a resumed study lists every commit it ran on. ``backend`` and ``address`` are
-    recorded per run, not compared, since they change no result.
+    recorded per run, not compared, since they change no result. ``prepare`` (e.g. compiling
+    kernels) runs once the folder is accepted and before the timer, when there are trials to run.
 
     The timing holds ``wall_time_s`` (the trials' wall time summed over every run of this study),
     ``wall_time_this_run_s``, ``trials_run_this_run``, ``study_trials`` and ``runs``.
@@ -178,6 +179,8 @@ def run_recorded(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, *, 
         record["wall_time_s"] = sum(float(r.get("wall_time_s") or 0.0) for r in record["runs"])
         write_json(out / MANIFEST_JSON, record)
 
+    if todo and prepare is not None:
+        prepare()
     save_manifest("running", 0, 0.0)
     start = time.perf_counter()
     try:

@@ -41,6 +41,7 @@ class TrialSpec:
     env_overrides: str = ""  # changes to the env's specs and scene (experiments.runner.env_overrides.encode)
     prior: bool = False  # the localization stage tracks the navigation prior (dock_env.localization_stage)
     policy_label: str = ""  # tells a saved policy from the controller's others ("": none): see controller_label
+    localizer_params: str = ""  # KEY=VALUE;... for the localizer's factory ("": its defaults): see localizer_label
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -53,9 +54,20 @@ class TrialSpec:
             raise ValueError(f"TrialSpec.variant must be letters, digits, '_' or '.', got {self.variant!r}")
         if self.env_overrides:
             env_overrides.check_scene(self.env_overrides, self.scenario)
+        if self.localizer_params != canonical_params(self.localizer_params.split(";")):
+            raise ValueError("TrialSpec.localizer_params must be KEY=VALUE items joined by ';', sorted by key "
+                             f"(canonical_params), got {self.localizer_params!r}")
         if self.policy_label and not (self.controller_path and _is_name(self.policy_label)):
             raise ValueError("TrialSpec.policy_label must be letters, digits, '_' or '.' and needs a "
                              f"controller_path, got {self.policy_label!r}")
+
+    @property
+    def localizer_label(self) -> str:
+        """The localizer's name in ids and the trials.csv column: ``localizer``, or ``LOCALIZER@p<crc>``
+        with the CRC-32 of its parameters (the same localizer with other parameters is another method)."""
+        if not self.localizer_params:
+            return self.localizer
+        return f"{self.localizer}@p{zlib.crc32(self.localizer_params.encode()):08x}"
 
     @property
     def controller_label(self) -> str:
@@ -67,13 +79,22 @@ class TrialSpec:
     @property
     def trial_id(self) -> str:
         """Unique per trial; the ideal profile without de-skew, variant or prior at the task's start
-        distance adds nothing (ids of earlier studies hold); another distance adds ``-d<mm>``."""
+        distance adds nothing (ids of earlier studies hold); another distance adds ``-d<mm>``. A
+        ``MODULE:ATTRIBUTE`` label's ':' reads '..' (never in a module path), so an id is a file name
+        on every system."""
         extra = ("" if self.profile == "ideal" else f"-{self.profile}") + ("-deskew" if self.deskew else "")
         extra += (f"-{self.variant}" if self.variant else "") + ("-prior" if self.prior else "")
         if self.start_distance != DEFAULT_START_DISTANCE:
             extra += f"-d{round(self.start_distance * 1000)}"
-        return (f"{self.condition}-{self.scenario}-{self.localizer}-{self.controller_label}{extra}"
-                f"-s{self.start_index}-r{self.rep}")
+        methods = f"{self.localizer_label}-{self.controller_label}".replace(":", "..")
+        return f"{self.condition}-{self.scenario}-{methods}{extra}-s{self.start_index}-r{self.rep}"
+
+
+def canonical_params(items) -> str:
+    """``KEY=VALUE`` texts as `TrialSpec.localizer_params` holds them: stripped, sorted by key, joined
+    by ';' ("" for none)."""
+    pairs = [tuple(part.strip() for part in str(item).partition("=")[::2]) for item in items if str(item).strip()]
+    return ";".join(f"{k}={v}" for k, v in sorted(pairs))
 
 
 def spec_record(spec: TrialSpec | dict) -> dict:

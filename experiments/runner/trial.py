@@ -45,7 +45,7 @@ def run_one(spec: TrialSpec) -> dict:
     finite_ms = result.loc_ms[1:][result.loc_ms[1:] > 0]
     row = {
         "trial_id": spec.trial_id, "condition": spec.condition, "scenario": spec.scenario,
-        "localizer": spec.localizer, "controller": spec.controller_label,
+        "localizer": spec.localizer_label, "controller": spec.controller_label,
         "start_y_mm": round(spec.start_y * 1000, 6), "start_yaw_deg": round(math.degrees(spec.start_yaw), 6),
         "rep": spec.rep, "seed": spec.seed, "success": result.success, "collided": result.collided,
         "final_phase": result.final_phase, "x_err_mm": x_err * 1000, "y_err_mm": y_err * 1000,

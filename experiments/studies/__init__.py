@@ -127,13 +127,24 @@ def options_for(study: Any, **values: Any) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog=f"cartdock {study.name}", add_help=False)
     study.add_arguments(parser)
     options = vars(parser.parse_args([]))
-    shared = {"out": f"results/{study.name}", "jobs": 1, "seed": getattr(study, "default_seed", 0), "backend": "local", "address": None,
+    shared = {"out": f"results/{study.name}", "jobs": 1, "seed": getattr(study, "default_seed", 0),
+              "backend": "local", "address": None,
               "progress": False, "force": False}
     unknown = sorted(set(values) - set(options) - set(shared))
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} of study {study.name!r}; valid: "
                          f"{', '.join(sorted({*options, *shared}))}")
     return argparse.Namespace(**{**shared, **options, **values})
+
+
+def _warm_up_kernels() -> None:
+    """Compile GR's numba kernels (or load them from numba's cache) before the trials, saying so on
+    stderr: the time stays out of the trial timer and the progress bar's ETA."""
+    print("GR's numba kernels: compiling on a first run (a minute or two), loading from the cache after ... ",
+          end="", file=sys.stderr, flush=True)
+    from localizers.warmup import warm_up
+
+    print(f"ready in {warm_up():.1f} s", file=sys.stderr)
 
 
 def run(study: Any, options: argparse.Namespace | None = None, **values: Any) -> dict:
@@ -161,7 +172,8 @@ def run(study: Any, options: argparse.Namespace | None = None, **values: Any) ->
             if removed:
                 print(f"--force: deleted {removed} result files from {out}", file=sys.stderr)
         trials, timing = run_recorded(specs, out, options.jobs, name=study.name, config=config,
-                                      progress=options.progress, backend=options.backend, address=options.address)
+                                      progress=options.progress, backend=options.backend, address=options.address,
+                                      prepare=_warm_up_kernels)
         summary = study.analyse(trials, out, options, timing)
         write_report(out, study)
     return {**summary, **{k: v for k, v in timing.items() if k not in summary}}

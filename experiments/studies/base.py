@@ -10,7 +10,7 @@ A study is one object (the shape of Nav2's dock plugin interface, one sentence p
 | ``add_arguments(parser)`` | adds its own options only (the shared ones are the CLI's: `SHARED_OPTIONS`) |
 | ``trials(options)`` | the `TrialSpec` list to run: seeded, so a re-run resumes |
 | ``config(options)`` | what else makes a run of it what it is (recorded and compared in the manifest) |
-| ``analyse(trials, out, options, timing)`` | writes its summary files and figures from the trials table; returns its summary |
+| ``analyse(trials, out, options, timing)`` | writes its summary files and figures; returns its summary |
 | ``headline(summary)`` | the text the command prints when it is done |
 | ``report(doc, out)`` | writes its sections of ``out/report.html`` from the files in ``out`` |
 
@@ -32,6 +32,11 @@ from experiments.runner.outputs import Output
 if TYPE_CHECKING:
     import pandas as pd
 
+#: The files `experiments.studies.parts.summarize_parts` writes (the studies on the paper's protocol).
+PART_OUTPUTS = (
+    Output("summary*.json", "success rates, error statistics, ANOVA, wall times"),
+    Output("figures*/*.png", "trajectories, error box plots, success rates"),
+)
 #: The options every study takes, defined once by the CLI (`experiments.cli`): dest -> help.
 SHARED_OPTIONS = ("out", "jobs", "seed", "backend", "address", "force", "progress")
 

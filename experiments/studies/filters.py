@@ -21,8 +21,8 @@ from experiments.runner.conditions import HARD_LIDAR, HARD_OFFSET_LIMITS, build_
 from experiments.runner.files import write_atomic
 from experiments.runner.outputs import TRIALS_CSV, Output
 from experiments.runner.spec import TrialSpec
-from experiments.studies.base import add_repetitions
-from experiments.studies.parts import PART_OUTPUTS, summarize_parts
+from experiments.studies.base import PART_OUTPUTS, add_repetitions
+from experiments.studies.parts import summarize_parts
 
 FILTER_LOCALIZERS = ("gr", "gr_faithful", "cl")
 FILTERS_CSV = "filters.csv"

@@ -8,24 +8,42 @@ statistics (sec. V-B), figures (Figs. 10-13) and report.
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
+from experiments.studies.base import PART_OUTPUTS, add_repetitions, controller_label, localizer_name, unique
 
-from dock_env import PAPER_SCENARIOS, CartSpec, LidarSpec, RobotSpec, TaskSpec
-from experiments.runner.conditions import build_trials
-from experiments.runner.spec import TrialSpec
-from experiments.studies.base import add_repetitions, controller_label, localizer_name, unique
-from experiments.studies.parts import PART_OUTPUTS, summarize_parts
+if TYPE_CHECKING:  # the heavy modules are imported where used: `cartdock paper --help` reads none of them
+    import pandas as pd
+
+    from experiments.runner.spec import TrialSpec
 
 
-def paper_trials(reps: int = 3, localizers=(), controllers=(), base_seed: int = 0, quick: bool = False
-                 ) -> list[TrialSpec]:
-    """GR and CL (plus ``localizers``) x PID (plus ``controllers``) on the 72-trial protocol."""
-    return build_trials(localizers=unique(["gr", "cl", *localizers]), controllers_=unique(["pid", *controllers]),
-                        scenarios=PAPER_SCENARIOS, reps=2 if quick else reps, base_seed=base_seed,
-                        starts=1 if quick else None)
+def paper_trials(reps: int = 3, localizers=(), controllers=(), base_seed: int = 0, quick: bool = False,
+                 localizer_params=()) -> list[TrialSpec]:
+    """GR and CL (plus ``localizers``) x PID (plus ``controllers``) on the 72-trial protocol.
+
+    ``localizer_params`` (``KEY=VALUE`` texts) go to the factory of each of ``localizers``, which
+    then run beside GR and CL at their defaults (``--localizer gr --localizer-param votes=8`` runs
+    GR twice: as the baseline and with 8 votes, method ``gr@p<crc>``)."""
+    from dataclasses import replace
+
+    from dock_env import PAPER_SCENARIOS
+    from dock_env.localization import parse_localizer_params
+    from experiments.runner.conditions import build_trials
+    from experiments.runner.spec import canonical_params
+
+    params = canonical_params(localizer_params)
+    if params and not localizers:
+        raise ValueError("--localizer-param goes to the localizers given with --localizer; none given")
+    for name in localizers if params else ():
+        parse_localizer_params(name, params.split(";"))  # an unknown key or a bad value: ValueError naming it
+    common = {"controllers_": unique(["pid", *controllers]), "scenarios": PAPER_SCENARIOS,
+              "reps": 2 if quick else reps, "base_seed": base_seed, "starts": 1 if quick else None}
+    if not params:
+        return build_trials(localizers=unique(["gr", "cl", *localizers]), **common)
+    return build_trials(localizers=["gr", "cl"], **common) + [
+        replace(spec, localizer_params=params) for spec in build_trials(localizers=unique(localizers), **common)]
 
 
 class PaperStudy:
@@ -40,18 +58,28 @@ class PaperStudy:
                                  "gr_faithful, oracle); GR and CL always run")
         parser.add_argument("--controller", action="append", default=[], type=controller_label,
                             metavar="NAME[+FILTER]",
-                            help="an extra controller (repeatable; e.g. pid+ekf, pid+ukf, ppo, ppo+ekf); PID always runs")
+                            help="an extra controller (repeatable; e.g. pid+ekf, pid+ukf, ppo, ppo+ekf); PID always "
+                                 "runs")
+        parser.add_argument("--localizer-param", action="append", default=[], metavar="KEY=VALUE",
+                            help="a parameter of the --localizer factories (repeatable; typed from the factory's "
+                                 "signature, e.g. votes=8 for gr); they run beside GR and CL at their defaults")
 
     def trials(self, options: argparse.Namespace) -> list[TrialSpec]:
-        return paper_trials(options.reps, options.localizer, options.controller, options.seed, options.quick)
+        return paper_trials(options.reps, options.localizer, options.controller, options.seed, options.quick,
+                            options.localizer_param)
 
     def config(self, options: argparse.Namespace) -> dict:
+        from dataclasses import asdict
+
+        from dock_env import CartSpec, LidarSpec, RobotSpec, TaskSpec
+
         return {"reps": options.reps, "base_seed": options.seed, "quick": options.quick, "cart": asdict(CartSpec()),
                 "robot": asdict(RobotSpec()), "lidar": asdict(LidarSpec()), "task": asdict(TaskSpec())}
 
     def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
         from experiments.analysis.claims import verdicts
         from experiments.reporting.snapshots import plot_recognition
+        from experiments.studies.parts import summarize_parts
 
         summary = summarize_parts(trials, out, method="gr", baseline="cl", timing=timing)["paper"]
         plot_recognition(out / "figures" / "recognition.png", seed=options.seed)

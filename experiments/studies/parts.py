@@ -3,7 +3,7 @@ condition), and write per part a summary (`experiments.analysis.stats.summarize`
 error statistics, ANOVA) and its figures.
 
 Part "paper" (or "") writes ``summary.json`` and ``figures/``, part NAME ``summary_NAME.json`` and
-``figures_NAME/`` (no figures with ``figures=False``).
+``figures_NAME/`` (no figures with ``figures=False``): `experiments.studies.base.PART_OUTPUTS`.
 """
 
 from __future__ import annotations
@@ -15,13 +15,7 @@ import pandas as pd
 
 from experiments.analysis import stats
 from experiments.reporting.figures import write_figures
-from experiments.runner.outputs import TRAJECTORIES_CSV, Output
-
-#: The files `summarize_parts` writes.
-PART_OUTPUTS = (
-    Output("summary*.json", "success rates, error statistics, ANOVA, wall times"),
-    Output("figures*/*.png", "trajectories, error box plots, success rates"),
-)
+from experiments.runner.outputs import TRAJECTORIES_CSV
 
 
 def summarize_parts(trials: pd.DataFrame, out: Path, *, method: str, baseline: str, timing: dict,

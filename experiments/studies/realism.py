@@ -36,8 +36,8 @@ from experiments.runner.conditions import build_trials
 from experiments.runner.files import write_atomic
 from experiments.runner.outputs import TRIALS_CSV, Output
 from experiments.runner.spec import TrialSpec
-from experiments.studies.base import add_repetitions
-from experiments.studies.parts import PART_OUTPUTS, summarize_parts
+from experiments.studies.base import PART_OUTPUTS, add_repetitions
+from experiments.studies.parts import summarize_parts
 
 REALISM_CSV = "realism.csv"
 REALISM_LOCALIZERS = ("gr", "gr_faithful", "cl")

@@ -21,7 +21,8 @@ def _scenario_names() -> tuple[str, ...]:
 
 class Demo:
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--out", default="results/demo", metavar="DIR", help="writes DIR/demo.png, demo.gif, demo.json")
+        parser.add_argument("--out", default="results/demo", metavar="DIR",
+                            help="writes DIR/demo.png, demo.gif, demo.json")
         parser.add_argument("--scenario", default="DC", choices=_scenario_names(),
                             help="scenario (paper Fig. 1/9; random: a seeded cluttered scene)")
         parser.add_argument("--localizer", default="oracle", type=localizer_name,
@@ -79,7 +80,8 @@ class Replay:
         parser.add_argument("bag", metavar="BAG", help="a ROS 2 bag directory (sqlite3 or MCAP) or a ROS 1 .bag file")
         parser.add_argument("--out", required=True, metavar="DIR", help="results folder")
         parser.add_argument("--localizer", default="gr", type=localizer_name, help="a registered scan localizer")
-        parser.add_argument("--filter", default=None, choices=("ekf", "ukf"), help="belief filter (default: raw belief)")
+        parser.add_argument("--filter", default=None, choices=("ekf", "ukf"),
+                            help="belief filter (default: raw belief)")
         parser.add_argument("--scan-topics", default=None, metavar="T1,T2",
                             help="LaserScan topics to merge (default: every LaserScan topic)")
         parser.add_argument("--frame", default="base_link", help="the robot frame the scans are merged into")
@@ -159,3 +161,36 @@ class Bench:
         print(format_bench(run_bench(args.out, quick=args.quick)))
         print(f"wrote {args.out}/bench.json")
         return 0
+
+
+class Docs:
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("results", nargs="+", metavar="[NAME=]DIR",
+                            help="results folders: a study's (its manifest names the study), a bench folder, or "
+                                 "NAME=DIR for a table name of experiments.reporting.docs_tables.TABLES")
+        parser.add_argument("--docs", default="docs", metavar="DIR",
+                            help="the documentation folder (the README.md beside it is updated too)")
+
+    def run(self, args: argparse.Namespace) -> int:
+        from experiments.reporting.docs_tables import update_docs
+
+        changed = update_docs(dict(_named_folder(text) for text in args.results), Path(args.docs))
+        print(f"updated {len(changed)} page(s): {', '.join(str(p) for p in changed) or 'none changed'}")
+        return 0
+
+
+def _named_folder(text: str) -> tuple[str, Path]:
+    """``NAME=DIR`` -> (NAME, DIR); ``DIR`` -> (the study its manifest names, or "bench", DIR)."""
+    import json
+
+    from experiments.runner.outputs import MANIFEST_JSON
+
+    name, sep, folder = text.partition("=")
+    if sep:
+        return name, Path(folder)
+    folder = Path(text)
+    if (folder / MANIFEST_JSON).is_file():
+        return json.loads((folder / MANIFEST_JSON).read_text())["study"], folder
+    if (folder / "bench.json").is_file():
+        return "bench", folder
+    raise FileNotFoundError(f"{folder} holds neither {MANIFEST_JSON} nor bench.json: name its table as NAME=DIR")

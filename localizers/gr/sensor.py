@@ -5,7 +5,7 @@ The constants in `GRParams` were set for the default lidar (0.45 deg, range nois
 
 * ``votes``, the Hough accumulator threshold, counts scan points on one line. The points a face
   segment of a given length collects are proportional to 1 / dtheta (spacing r dtheta / sin g,
-  `experiments.x_budget`), so the threshold keeps its share of them when it scales alike:
+  `experiments.tools.x_budget`), so the threshold keeps its share of them when it scales alike:
   votes = max(2, floor(10 dtheta_0 / dtheta)) with dtheta_0 = 2 pi / 800 (0.45 deg): 10 for the
   default lidar, 4 at 1.0 deg, 20 at 0.225 deg. ``leg_votes``, the same threshold of the short
   segment pass GR runs with a navigation prior (the legs' front faces), scales alike from its

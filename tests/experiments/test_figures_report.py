@@ -1,4 +1,4 @@
-"""experiments.reporting.figures and experiments.reporting.report: PNGs written, report self-contained, writes atomic."""
+"""the figures and The report: PNGs written, report self-contained, writes atomic."""
 
 import json
 import os

@@ -9,11 +9,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments import cli
+from experiments import cli, studies
 from experiments.runner.conditions import build_trials
 from experiments.runner.run import run_trials
 from experiments.runner.spec import trial_seed
-from experiments import studies
 
 TIMING = ["loc_ms_median"]  # wall-clock time: the only column allowed to differ between runs
 

@@ -1,4 +1,4 @@
-"""experiments.reporting.report: the layout a reader meets (title, headline, figures, caveat, manifest) and bad inputs."""
+"""The report: the layout a reader meets (title, headline, figures, caveat, manifest) and bad inputs."""
 
 import json
 import re

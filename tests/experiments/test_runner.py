@@ -15,10 +15,10 @@ import pytest
 from experiments import cli, studies
 from experiments.reporting import report
 from experiments.runner.conditions import build_trials
-from experiments.runner.run import run_trials
-from experiments.runner.store import clear_results, pending_trials, written_outputs
 from experiments.runner.manifest import LOCK_FILE
 from experiments.runner.outputs import TRIAL_OUTPUTS
+from experiments.runner.run import run_trials
+from experiments.runner.store import clear_results, pending_trials, written_outputs
 
 ROOT = Path(__file__).resolve().parents[2]
 SAVED_LINE = re.compile(r"^(\d+)/(\d+) trials saved in (.+); re-run the same command to resume$")
@@ -144,7 +144,7 @@ def test_an_interrupted_study_resumes_and_reports_both_parts(tmp_path):
     out = tmp_path / "run"
     saved = _interrupt(out, group=False, after_trials=3, extra=("--quick",), total=16)["saved"]
     assert 3 <= saved < 16
-    assert cli.main(["paper", "--out", str(out), "--quick", "--seed", "1", "--no-progress"]) == 2  # other seeds: refused
+    assert cli.main(["paper", "--out", str(out), "--quick", "--seed", "1", "--no-progress"]) == 2  # other seeds
     proc = subprocess.run([sys.executable, "-m", "experiments.cli", "paper", "--out", str(out), "--quick",
                            "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr

@@ -22,7 +22,7 @@ source would be uploaded with it.
 Faults: a task whose worker process dies (killed, out of memory) is retried by Ray, up to
 :data:`TASK_RETRIES` times, on any worker, so a lost worker or node costs its batch, not the run.
 When the cluster itself goes away (its head node, or the local instance), the run ends with
-`BackendLost`: one message, every record already back saved.
+`BackendLostError`: one message, every record already back saved.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import contextlib
 import math
 from collections.abc import Iterator, Sequence
 
-from experiments.runner.backends import BackendLost
+from experiments.runner.backends.base import BackendLostError
 
 OBJECT_STORE_BYTES = 200 * 1024**2  # a local instance's object store: records are small (a trajectory each)
 MAX_BATCH = 8  # trials per task at most: a few seconds of work, so an interrupt or a lost node costs little
@@ -121,8 +121,8 @@ class RayTasks:
             return self._ray.get(handle)
         except (exceptions.WorkerCrashedError, exceptions.NodeDiedError, exceptions.RaySystemError,
                 exceptions.ObjectLostError) as error:  # what is left after Ray's own retries
-            raise BackendLost(f"the Ray cluster lost a batch of trials after {TASK_RETRIES} retries "
-                              f"({type(error).__name__})") from None
+            raise BackendLostError(f"the Ray cluster lost a batch of trials after {TASK_RETRIES} retries "
+                                   f"({type(error).__name__})") from None
 
     def cancel(self, handles) -> None:
         for ref in handles:

@@ -13,7 +13,7 @@ Trial sets (``TRIAL_SETS``, each a function of a `SetRequest` and the controller
 | `paper`      | SC, SW, DC, TW         | the paper's (+50 mm, +10 deg), (-50, -10), 0 | default      | default      |
 | `hard`       | SC, SW, DC, TW, random | 3 drawn within +-100 mm, +-20 deg            | `HARD_LIDAR` | default      |
 | `worn`       | as `hard`, same seeds  | as `hard`                                    | `HARD_LIDAR` | `WORN_ROBOT` |
-| `robustness` | each family's (`experiments.studies.robustness.families`: 17 families or a subset; navigation prior)         |
+| `robustness` | each family's (`experiments.studies.robustness.families`: 17 or a subset; with the prior) |
 
 times ``reps`` (3: 36 / 45 / 45 trials per localizer and controller); the robustness set has the
 suite's 16 draws per family (272 for all 17; 2 per family with ``quick``) whatever ``reps``. The
@@ -337,7 +337,8 @@ class LearnedStudy:
         parser.add_argument("--localizer", action="append", default=[], type=localizer_name, metavar="NAME",
                             help="localizers to run (repeatable; default: oracle and gr)")
         parser.add_argument("--set", type=comma_names, action="extend", default=[], metavar="NAME[,NAME]",
-                            help=f"trial sets: {', '.join(TRIAL_SETS)} (repeatable; default: {', '.join(DEFAULT_SETS)})")
+                            help=f"trial sets: {', '.join(TRIAL_SETS)} (repeatable; default: "
+                                 f"{', '.join(DEFAULT_SETS)})")
         parser.add_argument("--families", type=comma_names, default=None, metavar="F[,F]",
                             help="robustness families of --set robustness (default: all 17)")
 

@@ -28,7 +28,8 @@ class RobustnessStudy:
         parser.add_argument("--families", type=comma_names, default=None, metavar="A,B",
                             help=f"comma-separated families (default: all): {', '.join(FAMILIES)}")
         parser.add_argument("--methods", type=comma_names, default=None, metavar="A,B",
-                            help=f"comma-separated LOCALIZER/CONTROLLER[+FILTER] labels (default: {', '.join(METHODS)})")
+                            help="comma-separated LOCALIZER/CONTROLLER[+FILTER] labels (default: "
+                                 f"{', '.join(METHODS)})")
         parser.add_argument("--no-prior", action="store_true",
                             help="run the localizers without the navigation prior (the paper's, prior-free)")
 
