@@ -35,7 +35,8 @@ def _imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else []))
+                parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(parts + ([base] if base else []))
             targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
         else:
             continue
@@ -100,8 +101,8 @@ def test_dependencies_flow_one_way_between_packages():
 
 @pytest.mark.parametrize("argv", [["--help"], ["no-such-command"]])
 def test_the_command_table_imports_no_simulator_module(argv):
-    code = ("import sys\nfrom experiments import cli\ntry:\n    cli.main(%r)\nexcept SystemExit:\n    pass\n"
-            "heavy = sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('dock_env', 'localizers', 'controllers', 'numpy', 'gymnasium', 'pandas', 'torch'))\nprint(heavy)\n") % argv
+    heavy = ("dock_env", "localizers", "controllers", "numpy", "gymnasium", "pandas", "torch")
+    code = (f"import sys\nfrom experiments import cli\ntry:\n    cli.main({argv!r})\nexcept SystemExit:\n    pass\n"
+            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {heavy!r}))\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.stdout.strip().splitlines()[-1] == "[]", done.stdout + done.stderr
