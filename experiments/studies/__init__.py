@@ -101,8 +101,11 @@ def summary_of(name: str) -> str:
 
 
 def get(name: str) -> Any:
-    """The `Study` registered as ``name``; ValueError listing the names for an unknown one."""
-    study = _studies().factory(name)()
+    """The `Study` registered as ``name``; ValueError listing the names for an unknown one. A
+    built-in study comes straight from `BUILT_IN` while nothing has been registered (its command's
+    help then reads no module of the simulator)."""
+    factory = BUILT_IN.get(name) if _table is None else None
+    study = (factory or _studies().factory(name))()
     if study.name != name and ":" not in name:
         raise ValueError(f"study {name!r} is registered to a study that calls itself {study.name!r}")
     return study
