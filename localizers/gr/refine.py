@@ -134,6 +134,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -162,6 +163,56 @@ class RefineConfig:
     min_leg_points: int
     max_gap: float
     beams: BeamModel
+
+
+# The kernels' results are named tuples, which compiled code builds and reads by field.
+class RailFit(NamedTuple):
+    """The parallel TLS fit of the rails (step 2) in the frame it was made in."""
+
+    ok: bool  # False with under 3 points over both sides (every other field 0 then)
+    alpha: float  # the rails' direction, rad
+    v_mid: float  # the midline's lateral offset
+    u_mid: float  # where along the rails v_mid is read: the mean of the sides' mean u
+    var_v: float  # variance of v_mid
+    var_yaw: float  # variance of alpha
+
+
+class Mouth(NamedTuple):
+    """The mouth read off the legs' front faces (step 3)."""
+
+    found: bool  # False when no leg has min_leg_points points in the densest window (every other field 0 or False)
+    u: float  # u_mouth, the mean over the legs used of their median u
+    var: float  # its variance
+    v: float  # the mean v of the legs' points used (v_bar)
+    left: bool  # the left leg was used
+    right: bool  # the right leg was used
+
+
+class FarEnd(NamedTuple):
+    """The rails' back end E read off their last points and the beams beyond them (step 4)."""
+
+    found: bool  # False when neither side has points (every other field 0 or False)
+    u: float  # E_hat, or the seed's end when censored
+    var: float  # var_u
+    v: float  # the mean v of the rail ends used (v_bar)
+    censored: bool  # no uncensored beam beyond B on any rail: E only bounded
+
+
+class Refined(NamedTuple):
+    """Steps 1-4 from the pin pose: the refined pin pose in R, its covariance and what it was read from."""
+
+    ok: bool  # False when the rails have no points (every other field 0 or False)
+    x: float
+    y: float
+    yaw: float
+    covariance: np.ndarray  # Sigma_R, 3x3 over (x, y, yaw)
+    legs: bool  # the along position came from the legs (step 3), not the far ends (step 4)
+    leg_left: bool
+    leg_right: bool
+    rail_left: bool  # the left rail had points in the final fit
+    rail_right: bool
+    sigma_along: float  # sqrt(var_u)
+    far_end_unseen: bool  # the far end was censored (step 4)
 
 
 @_jit
@@ -208,11 +259,10 @@ def _rail_points(q, half, band, u_min, u_max, side):
 
 @_jit
 def _fit(q, left, right, half):
-    """(ok, alpha, v_mid, u_mid, var_v, var_yaw) of the parallel TLS fit of the two sides' points
-    (step 2; either side may be empty; ok is False with under 3 points in all)."""
+    """The `RailFit` of the two sides' points (step 2; either side may be empty)."""
     sides, signs = (left, right), (1.0, -1.0)
     if len(left) + len(right) < 3:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+        return RailFit(False, 0.0, 0.0, 0.0, 0.0, 0.0)
     means = np.zeros((2, 2))
     for k in range(2):
         for i in sides[k]:
@@ -255,8 +305,8 @@ def _fit(q, left, right, half):
         v_mid += -means[k, 0] * a1 + means[k, 1] * a0 - signs[k] * half
         u_mid += means[k, 0] * a0 + means[k, 1] * a1
     inflate = _t_factor(len(left) + len(right) - 1.0 - used)
-    return (True, alpha, v_mid / used, u_mid / used, inflate * var_v / used**2,
-            inflate * slope_sum / (spread * spread))
+    return RailFit(True, alpha, v_mid / used, u_mid / used, inflate * var_v / used**2,
+                   inflate * slope_sum / (spread * spread))
 
 
 @_jit
@@ -302,9 +352,12 @@ def _joined_to_rail(q, u_leg, v_leg, half, band, window):
     return joined
 
 
+_NO_MOUTH = Mouth(False, 0.0, 0.0, 0.0, False, False)
+
+
 @_jit
 def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
-    """(found, u_mouth, variance, mean v, left used, right used) from the legs' front faces (step 3)."""
+    """The `Mouth` read off the legs' front faces (step 3)."""
     u, v = q[:, 0], q[:, 1]
     outward = np.abs(v)
     leg = ((u >= -half_l - search) & (u <= half_l - search)
@@ -313,7 +366,7 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
     joined = _joined_to_rail(q, u_leg, v_leg, half, band, window)
     u_leg, v_leg = u_leg[joined], v_leg[joined]
     if len(u_leg) < min_points:
-        return False, 0.0, 0.0, 0.0, False, False
+        return _NO_MOUTH
     in_window = np.abs(u_leg - _densest(np.sort(u_leg), window)) <= window
     total = var = lever = 0.0
     used = 0
@@ -330,8 +383,8 @@ def _mouth(q, half, half_l, leg_length, band, search, window, min_points):
             used += 1
             flags[k] = True
     if used == 0:
-        return False, 0.0, 0.0, 0.0, False, False
-    return True, total / used, var / used / used, lever / used, flags[0], flags[1]
+        return _NO_MOUTH
+    return Mouth(True, total / used, var / used / used, lever / used, flags[0], flags[1])
 
 
 @_jit
@@ -407,9 +460,8 @@ def _along_noise(mounts, pu, pv, half, beams):
 
 @_jit
 def _far_end(q, left, right, half, length, max_gap, mounts, beams):
-    """(found, u of the rails' back end, variance, mean v, censored) from the rails' last points and
-    the beams (`BeamModel` ``beams``) that would have seen beyond them (step 4; ``mounts`` (J, 3) the
-    units in the rail frame)."""
+    """The `FarEnd` read off the rails' last points and the beams (`BeamModel` ``beams``) that would
+    have seen beyond them (step 4; ``mounts`` (J, 3) the units in the rail frame)."""
     sides = (left, right)
     signs = (1.0, -1.0)
     lasts = np.full(2, -1)
@@ -424,7 +476,7 @@ def _far_end(q, left, right, half, length, max_gap, mounts, beams):
         lower = max(lower, q[lasts[k], 0])
         upper = min(upper, q[idx[order[first]], 0] + length)
     if lower == -np.inf:
-        return False, 0.0, 0.0, 0.0, False
+        return FarEnd(False, 0.0, 0.0, 0.0, False)
     upper = max(upper, lower + _SIGMA_FLOOR)
     hits = np.empty(2 * len(mounts) * NEXT_BEAMS)
     log_keep = np.empty(len(hits))
@@ -467,7 +519,7 @@ def _far_end(q, left, right, half, length, max_gap, mounts, beams):
         seed = min(max(length / 2, lower), upper)
         middle = (lower + upper) / 2
         var = (upper - lower) ** 2 / 12 + (seed - middle) ** 2 + noise * noise
-        return True, seed, max(var, _SIGMA_FLOOR**2), face_sum / faces, True
+        return FarEnd(True, seed, max(var, _SIGMA_FLOOR**2), face_sum / faces, True)
     order = np.argsort(hits[:count])
     mass = m1 = m2 = 0.0
     a, log_w = lower, 0.0
@@ -481,7 +533,7 @@ def _far_end(q, left, right, half, length, max_gap, mounts, beams):
             a, log_w = b, log_w + log_keep[order[i]]
     mean = m1 / mass
     var = m2 / mass - mean * mean + noise * noise
-    return True, mean, max(var, _SIGMA_FLOOR**2), used_sum / used, False
+    return FarEnd(True, mean, max(var, _SIGMA_FLOOR**2), used_sum / used, False)
 
 
 @_jit
@@ -505,14 +557,13 @@ def _covariance(yaw, var_v, var_yaw, var_u, k, lever):
     return rot @ local @ rot.T
 
 
-_FAILED = (False, 0.0, 0.0, 0.0, np.zeros((3, 3)), False, False, False, False, False, 0.0, False)
+_FAILED = Refined(False, 0.0, 0.0, 0.0, np.zeros((3, 3)), False, False, False, False, False, 0.0, False)
 
 
 @_jit
 def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_off,
             band, window, search, min_leg_points, max_gap, beams):
-    """Steps 1-4 from the pin pose (x, y, yaw): (ok, pin x, y, yaw, covariance, legs evidence,
-    left leg, right leg, left rail, right rail, sigma along, far end unseen)."""
+    """The `Refined` pin pose: steps 1-4 from the pin pose (x, y, yaw)."""
     u_min, u_max = -half_l - search, 3 * half_l
     fx, fy, fyaw = _compose(x, y, yaw, -x_off, -y_off, 0.0)
     q = _to_frame(points, fx, fy, fyaw)
@@ -521,55 +572,55 @@ def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_of
     q = q[near]
     left = _rail_points(q, half, band, u_min, u_max, 1.0)
     right = _rail_points(q, half, band, u_min, u_max, -1.0)
-    ok, alpha, v_mid, u_mid, var_v, var_yaw = _fit(q, left, right, half)
-    if not ok:
+    fit = _fit(q, left, right, half)
+    if not fit.ok:
         return _FAILED
-    fx, fy, fyaw = _shifted(fx, fy, fyaw, alpha, v_mid, 0.0)
+    fx, fy, fyaw = _shifted(fx, fy, fyaw, fit.alpha, fit.v_mid, 0.0)
     q = _to_frame(points, fx, fy, fyaw)
-    legs, u_along, var_u, v_along, leg_l, leg_r = _mouth(q, half, half_l, leg_length, band, search, window,
-                                                         min_leg_points)
+    mouth = _mouth(q, half, half_l, leg_length, band, search, window, min_leg_points)
     unseen = False
-    if legs:
-        inner_left = _rail_points(q, half, band, u_along + band, u_max, 1.0)
-        inner_right = _rail_points(q, half, band, u_along + band, u_max, -1.0)
+    if mouth.found:
+        inner_left = _rail_points(q, half, band, mouth.u + band, u_max, 1.0)
+        inner_right = _rail_points(q, half, band, mouth.u + band, u_max, -1.0)
         inner = _fit(q, inner_left, inner_right, half)
-        if inner[0]:
+        if inner.ok:
             # the corner points tilt the first fit (by 1e-2 rad when one rail is mostly hidden), and a
             # leg at v reads u + v delta in a frame turned by delta: read the mouth again
-            ok, alpha, v_mid, u_mid, var_v, var_yaw = inner
+            fit = inner
             left, right = inner_left, inner_right
-            fx, fy, fyaw = _shifted(fx, fy, fyaw, alpha, v_mid, 0.0)
+            fx, fy, fyaw = _shifted(fx, fy, fyaw, fit.alpha, fit.v_mid, 0.0)
             again = _mouth(_to_frame(points, fx, fy, fyaw), half, half_l, leg_length, band, search, window,
                            min_leg_points)
-            if again[0]:
-                legs, u_along, var_u, v_along, leg_l, leg_r = again
+            if again.found:
+                mouth = again
+        u_along, var_u, v_along = mouth.u, mouth.var, mouth.v
         du = u_along + half_l
     else:
-        found, u_along, var_u, v_along, censored = _far_end(
+        end = _far_end(
             q, _rail_points(q, half, band, u_min, u_max, 1.0), _rail_points(q, half, band, u_min, u_max, -1.0),
             half, 2 * half_l, max_gap, _mounts_in(beams.mounts, fx, fy, fyaw), beams)
-        if not found:
+        if not end.found:
             return _FAILED
+        u_along, var_u, v_along = end.u, end.var, end.v
         du = u_along - half_l
-        unseen = censored
+        unseen = end.censored
     fx, fy, fyaw = _shifted(fx, fy, fyaw, 0.0, 0.0, du)
-    lever = x_off - (u_mid - du)
+    lever = x_off - (fit.u_mid - du)
     px, py, pyaw = _compose(fx, fy, fyaw, x_off, y_off, 0.0)
-    cov = _covariance(fyaw, var_v, var_yaw, var_u, v_along - y_off, lever)
-    return True, px, py, pyaw, cov, legs, leg_l, leg_r, len(left) > 0, len(right) > 0, math.sqrt(var_u), unseen
-
+    cov = _covariance(fyaw, fit.var_v, fit.var_yaw, var_u, v_along - y_off, lever)
+    return Refined(True, px, py, pyaw, cov, mouth.found, mouth.left, mouth.right, len(left) > 0, len(right) > 0,
+                   math.sqrt(var_u), unseen)
 
 def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
     """(pin pose, covariance, info) refined from the faithful ``pose``, or None if the rails have no points
     (before or after the rail fit turns the frame)."""
-    (ok, x, y, yaw, cov, legs, leg_l, leg_r, rail_l, rail_r, sigma_along, unseen) = _refine(
-        np.ascontiguousarray(points, dtype=float), pose.x, pose.y, pose.yaw, cart.rail_gap / 2,
-        cart.rail_length / 2, cart.leg_length, cart.half_width, *cart.goal_offset, cfg.band, cfg.mouth_window,
-        cfg.mouth_search, cfg.min_leg_points, cfg.max_gap, cfg.beams)
-    if not ok:
+    r = _refine(np.ascontiguousarray(points, dtype=float), pose.x, pose.y, pose.yaw, cart.rail_gap / 2,
+                cart.rail_length / 2, cart.leg_length, cart.half_width, *cart.goal_offset, cfg.band,
+                cfg.mouth_window, cfg.mouth_search, cfg.min_leg_points, cfg.max_gap, cfg.beams)
+    if not r.ok:
         return None
-    info = {"evidence": "legs" if legs else "far_ends",
-            "legs": tuple(s for s, used in zip(_SIDES, (leg_l, leg_r), strict=True) if used),
-            "rail_sides": tuple(s for s, used in zip(_SIDES, (rail_l, rail_r), strict=True) if used),
-            "sigma_along": sigma_along, "far_end_unseen": unseen}
-    return Pose2D(x, y, yaw), cov, info
+    info = {"evidence": "legs" if r.legs else "far_ends",
+            "legs": tuple(s for s, used in zip(_SIDES, (r.leg_left, r.leg_right), strict=True) if used),
+            "rail_sides": tuple(s for s, used in zip(_SIDES, (r.rail_left, r.rail_right), strict=True) if used),
+            "sigma_along": r.sigma_along, "far_end_unseen": r.far_end_unseen}
+    return Pose2D(r.x, r.y, r.yaw), r.covariance, info
