@@ -52,14 +52,12 @@ from matplotlib.legend import Legend
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 from matplotlib.ticker import MaxNLocator
-from statsmodels.stats.proportion import proportion_confint
 
 from dock_env import PAPER_SCENARIOS, CartSpec, Pose2D, RobotSpec, TaskSpec
 from dock_env.render import COLOURS as SCENE_COLOURS
 from dock_env.scenarios import build_scene
 from dock_env.scene import cart_solids
-from experiments.analysis import paper_reference as paper
-from experiments.analysis import stats
+from experiments.analysis import paper_reference, stats
 from experiments.runner.files import write_atomic
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = ("trial_id", "scenario", "localizer", "t_s", "x_mm", "y_mm", "yaw_deg")
@@ -69,8 +67,8 @@ METHOD_COLORS = {"cl": "#f4a3b8", "gr": "#8ec5e8"}
 METHOD_EDGE = {"cl": "#c2185b", "gr": "#1f77b4"}
 _FALLBACK = ("#ffbb78", "#98df8a", "#c5b0d5", "#c49c94", "#dbdb8d", "#9edae5", "#ff9896")
 _FALLBACK_EDGE = ("#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#bcbd22", "#17becf", "#d62728")
-TOLERANCE = {"y_err_mm": paper.TOLERANCE["position_mm"], "x_err_mm": paper.TOLERANCE["position_mm"],
-             "yaw_err_deg": paper.TOLERANCE["yaw_deg"]}
+TOLERANCE = {"y_err_mm": paper_reference.TOLERANCE["position_mm"], "x_err_mm": paper_reference.TOLERANCE["position_mm"],
+             "yaw_err_deg": paper_reference.TOLERANCE["yaw_deg"]}
 FIGURE_FILES = {"success": "success_rates.png", "boxplots": "error_boxplots.png",
                 "reduction": "error_reduction.png", "trajectories": "trajectories.png",
                 "paths": "paths_over_scene.png", "localization": "localization_error.png"}
@@ -118,12 +116,6 @@ def group_offsets(n_bars: int) -> tuple[np.ndarray, float]:
     return -0.4 + width * (np.arange(n_bars) + 0.5), width
 
 
-def wilson_interval(successes: Any, n: Any, alpha: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-    """Wilson score interval of a success proportion (``statsmodels`` ``proportion_confint``), as fractions."""
-    lo, hi = proportion_confint(np.asarray(successes), np.asarray(n), alpha=alpha, method="wilson")
-    return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-
-
 def draw_rates(ax: Axes, x: np.ndarray, successes: np.ndarray, n: np.ndarray, width: float, face: str, edge: str,
                fontsize: float = 9) -> BarContainer:
     """Success-rate bars in % with Wilson 95 % intervals, ``k/n`` above each interval (upright
@@ -131,7 +123,7 @@ def draw_rates(ax: Axes, x: np.ndarray, successes: np.ndarray, n: np.ndarray, wi
     colour on the baseline (gid ``"zero-rate"``) so it shows."""
     x, k, n = np.asarray(x, dtype=float), np.asarray(successes, dtype=int), np.asarray(n, dtype=int)
     rate = 100.0 * k / n
-    lo, hi = (100.0 * b for b in wilson_interval(k, n))
+    lo, hi = (100.0 * b for b in stats.wilson_interval(k, n))
     bars = ax.bar(x, rate, width=width * 0.95, color=face, edgecolor=edge)
     ax.errorbar(x, rate, yerr=[rate - np.minimum(lo, rate), np.maximum(hi, rate) - rate], fmt="none",
                 ecolor="0.25", elinewidth=1.0, capsize=3)
@@ -158,7 +150,7 @@ def _colors(methods: Sequence[str]) -> tuple[dict[str, str], dict[str, str]]:
 
 
 def _display(m: str) -> str:
-    return m.upper() if paper.paper_name(m) else m
+    return m.upper() if paper_reference.paper_name(m) else m
 
 
 def _line_style(m: str) -> str:
@@ -167,7 +159,7 @@ def _line_style(m: str) -> str:
 
 
 def _error_name(err: str) -> str:
-    return paper.ERROR_LABELS.get(err, err).split(" ")[0]
+    return paper_reference.ERROR_LABELS.get(err, err).split(" ")[0]
 
 
 def _plot_order(methods: Sequence[str]) -> list[str]:
@@ -203,7 +195,7 @@ def _method_keys(methods: Sequence[str], edge: dict[str, str]) -> list[Line2D]:
 
 
 def _tolerance_keys() -> list[Line2D]:
-    tol_p, tol_y = paper.TOLERANCE["position_mm"], paper.TOLERANCE["yaw_deg"]
+    tol_p, tol_y = paper_reference.TOLERANCE["position_mm"], paper_reference.TOLERANCE["yaw_deg"]
     return [_key(f"tolerance ±{tol_p:g} mm / ±{tol_y:g}°", color="red", ls="--", lw=1),
             _key("zero error", color="green", ls="--", lw=1)]
 
@@ -227,7 +219,7 @@ def success_rates_figure(trials: pd.DataFrame) -> Figure:
         k = [counts[m][scen[i]]["success"] for i in cells]
         n = [counts[m][scen[i]]["n"] for i in cells]
         draw_rates(ax, np.array(cells) + offsets[j], np.array(k), np.array(n), width, face[m], edge[m])
-        published = paper.SUCCESS_RATE.get(paper.paper_name(m) or "", {})
+        published = paper_reference.SUCCESS_RATE.get(paper_reference.paper_name(m) or "", {})
         shown = [i for i in cells if scen[i] in published]
         ax.plot(np.array(shown) + offsets[j], [100 * published[scen[i]] for i in shown], **PAPER_MARKER)
     ax.set_xticks(np.arange(len(scen)), scen)
@@ -377,7 +369,7 @@ def error_boxplots_figure(trials: pd.DataFrame, *, summary: dict[str, Any] | Non
             _method_boxes(ax, df[df["method"] == m], m, scen, err, face[m], edge[m], pairs)
             ax.set_title(f"({_panel_letter(row * len(errors) + col)}) {_error_name(err)}: {_display(m)}",
                          fontsize=10)
-            ax.set_ylabel(paper.ERROR_LABELS.get(err, err))
+            ax.set_ylabel(paper_reference.ERROR_LABELS.get(err, err))
         _method_pair_ticks(axes[-1][col], scen, simple[err], named=len(compared) > 1)
     which = " vs ".join(compared[0]) if len(compared) == 1 else "method pairs"
     figure_legend(fig, _box_keys(), ncols=3, title=f"{STARS_NOTE}\nbrackets: scenario pairs within a method; "
@@ -439,7 +431,8 @@ def error_reduction_figure(trials: pd.DataFrame, *, summary: dict[str, Any] | No
         ax.bar_label(cont, labels=["n/a" if np.isnan(v) else f"{v:.1f}" for v in vals], padding=2, fontsize=8)
         if b == "mean":
             for xi, g in zip(xs, groups, strict=True):
-                ax.plot([xi - width * 0.6, xi + width * 0.6], [100 * paper.ERROR_REDUCTION[g]] * 2, color="k", lw=2.5)
+                ax.plot([xi - width * 0.6, xi + width * 0.6], [100 * paper_reference.ERROR_REDUCTION[g]] * 2, color="k",
+                        lw=2.5)
     finite = np.concatenate(values)
     finite = finite[np.isfinite(finite)]
     low = min(0.0, float(finite.min())) if finite.size else 0.0
@@ -573,7 +566,7 @@ def trajectories_figure(trajectories: pd.DataFrame | Iterable[dict[str, Any]], *
                 ax_y.plot(tr["t_s"], tr["yaw_deg"], _line_style(m), color=edge[m], lw=1.3)
                 if tid in timed_out:
                     _mark_timeout(ax_y, tr, t_max, edge[m])
-        tol_p, tol_y = paper.TOLERANCE["position_mm"], paper.TOLERANCE["yaw_deg"]
+        tol_p, tol_y = paper_reference.TOLERANCE["position_mm"], paper_reference.TOLERANCE["yaw_deg"]
         for ax, tol in ((ax_p, tol_p), (ax_y, tol_y)):
             ax.axhline(tol, color="red", ls="--", lw=0.8)
             ax.axhline(-tol, color="red", ls="--", lw=0.8)

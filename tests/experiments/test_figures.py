@@ -112,12 +112,6 @@ def test_zero_success_is_visible_and_labelled(trials):
     assert_legends_clear_of_axes(fig)
 
 
-def test_wilson_interval_matches_the_closed_form():
-    lo, hi = figures.wilson_interval([0, 5, 9], [9, 9, 9])
-    for k, a, b in zip((0, 5, 9), lo, hi, strict=True):
-        assert (a, b) == pytest.approx(wilson_by_hand(k, 9), abs=1e-12)
-
-
 # ---------------------------------------------------------------------------------------------- boxes
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import re
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -109,8 +110,22 @@ def test_wilson_interval_matches_the_closed_form(k, n):
     assert hi == pytest.approx(min(1.0, centre + half), abs=1e-12)
 
 
+def test_wilson_interval_over_arrays_of_counts_is_the_interval_of_each_cell():
+    lo, hi = stats.wilson_interval(np.array([0, 5, 9, 1]), np.array([9, 9, 9, 4]))
+    assert lo.shape == hi.shape == (4,)
+    for k, n, a, b in zip((0, 5, 9, 1), (9, 9, 9, 4), lo, hi, strict=True):
+        assert (a, b) == stats.wilson_interval(k, n)
+
+
+def test_wilson_interval_at_another_level_uses_its_quantile():
+    z = 2.5758293035489004  # the 99.5 % normal quantile
+    centre = (5 + z * z / 2) / (10 + z * z)
+    half = z / (10 + z * z) * math.sqrt(5 * 5 / 10 + z * z / 4)
+    assert stats.wilson_interval(5, 10, level=0.99) == pytest.approx((centre - half, centre + half), abs=1e-12)
+
+
 def test_wilson_interval_refuses_impossible_counts():
-    for k, n in ((4, 3), (-1, 3), (0, 0)):
+    for k, n in ((4, 3), (-1, 3), (0, 0), ([1, 4], [3, 3]), ([1, 1], [3, 0])):
         with pytest.raises(ValueError):
             stats.wilson_interval(k, n)
 

@@ -60,12 +60,18 @@ def success_rate(trials: pd.DataFrame) -> dict[str, dict[str, float]]:
     return {m: {s: c["success"] / c["n"] for s, c in per.items()} for m, per in success_counts(trials).items()}
 
 
-def wilson_interval(successes: int, n: int, level: float = CI_LEVEL) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion ``successes / n`` (formula in the module docstring)."""
-    if n <= 0 or not 0 <= successes <= n:
+def wilson_interval(successes: Any, n: Any, level: float = CI_LEVEL) -> tuple[Any, Any]:
+    """(low, high), the Wilson score interval at confidence ``level`` = 1 - alpha (z the 1 - alpha/2
+    normal quantile; formula in the module docstring) of the binomial proportions ``successes / n``,
+    as fractions: floats for scalar counts, arrays of their broadcast shape for arrays of counts.
+    Raises ValueError unless n > 0 and 0 <= successes <= n everywhere."""
+    k, m = np.asarray(successes), np.asarray(n)
+    if np.any(m <= 0) or np.any(k < 0) or np.any(k > m):
         raise ValueError(f"successes must be in [0, n] with n > 0; got successes={successes}, n={n}")
-    low, high = proportion_confint(successes, n, alpha=1.0 - level, method=CI_METHOD)
-    return float(low), float(high)
+    low, high = proportion_confint(k, m, alpha=1.0 - level, method=CI_METHOD)
+    if k.ndim == 0 and m.ndim == 0:
+        return float(low), float(high)
+    return np.asarray(low, dtype=float), np.asarray(high, dtype=float)
 
 
 def success_rate_ci(trials: pd.DataFrame, level: float = CI_LEVEL) -> dict[str, dict[str, dict[str, Any]]]:

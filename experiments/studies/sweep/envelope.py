@@ -3,7 +3,7 @@
 A method is a ``localizer/controller`` pair. Trials are pooled into cells of the (y, yaw) grid
 (a sampled sweep: each start goes to the nearest cell centre), over scenarios and distances unless
 a figure splits them. Per cell: n trials, k successes, the rate k/n and its Wilson 95 % interval
-(statsmodels ``proportion_confint(method="wilson")``).
+(`experiments.analysis.stats.wilson_interval`).
 
 The **docking region** of a method is the largest axis-aligned block of cells (most cells; ties:
 the block nearest the centre) in which every cell's rate is >= :data:`THRESHOLD`. It is a point
@@ -27,7 +27,8 @@ import pandas as pd
 from matplotlib import colormaps
 from matplotlib.patches import Rectangle
 
-from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure, wilson_interval
+from experiments.analysis.stats import wilson_interval
+from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
 from experiments.runner.files import write_atomic, write_json
 
 THRESHOLD = 0.95
