@@ -95,12 +95,11 @@ f(x_mean) and F P F^T and drops it; the UKF's sigma points pass through the nonl
 capture it (and the matching covariance terms) to second order. It grows with the turn per step
 phi, the distance |p| to the cart and the gain uncertainty: zero when the robot drives straight
 or s is known, largest right after the first measurement (P_ss = scale_sigma^2) while the robot
-turns toward the cart axis. `tests/test_filters_scale.py` measures it on drives turning at up to
-1 rad/s with gain errors of a few %: up to 0.01 mm in position (rms 0.002 mm), 3e-6 in s, while
-the 3-state filters, whose prediction is affine, agree to 1e-14. At this robot's turn per step
-(|omega dt| <= 0.1 rad at 10 Hz) the linearisation is nearly exact; what the gain state buys is
-consistency: with a 3 % gain error the 3-state filters' NEES is many times its chi-square mean, the
-scale filters' is at it.
+turns toward the cart axis. The 3-state filters' prediction is affine in (x, y), so their EKF and
+UKF agree to rounding. At this robot's turn per step (|omega dt| <= 0.1 rad at 10 Hz) phi is
+small and the linearisation nearly exact; what the gain state buys is consistency: a gain error e
+moves every predicted step by e times the odometry, a bias the 3-state filters' white noise does
+not model, so their NEES exceeds its chi-square mean while the scale filters' stays at it.
 
 ## Use with CartDock-v0
 Each step: ``f.predict(obs[5], obs[6], env.unwrapped.dt)`` (odometry over the step just taken),

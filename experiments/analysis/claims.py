@@ -39,24 +39,25 @@ from typing import Any
 
 import pandas as pd
 
-from experiments.analysis import paper_reference as paper
+from experiments.analysis import paper_reference
 from experiments.analysis.stats import error_reduction, format_number, format_pct, ordered_scenarios, wilson_interval
 
 #: The outcome claims, checked per setting by the sensitivity study; ``all`` is over these.
 CLAIMS: dict[str, str] = {
     "gr_docks": "GR docks in every trial",
-    "gr_bound": f"GR within +-{paper.ACCURACY_GR['position_mm']} mm, +-{paper.ACCURACY_GR['yaw_deg']} deg",
-    "cl_sc": f"CL {format_pct(paper.SUCCESS_RATE['CL']['SC'], 0)} in SC (inside our Wilson 95 % interval)",
+    "gr_bound": (f"GR within +-{paper_reference.ACCURACY_GR['position_mm']} mm, "
+                 f"+-{paper_reference.ACCURACY_GR['yaw_deg']} deg"),
+    "cl_sc": f"CL {format_pct(paper_reference.SUCCESS_RATE['CL']['SC'], 0)} in SC (inside our Wilson 95 % interval)",
     "cl_others": "CL 0 % in SW, DC, TW",
 }
 #: Every claim `verdicts` words: the outcome claims and the error reduction.
 VERDICT_CLAIMS: dict[str, str] = {**CLAIMS, "error_reduction": "GR cuts CL's errors by at least the paper's share"}
-OTHER_SCENARIOS = tuple(s for s in paper.SCENARIOS if s != "SC")
+OTHER_SCENARIOS = tuple(s for s in paper_reference.SCENARIOS if s != "SC")
 ERROR_NAMES = {"y_err_mm": "y", "x_err_mm": "x", "yaw_err_deg": "yaw"}
 UNITS = {"y_err_mm": "mm", "x_err_mm": "mm", "yaw_err_deg": "deg"}
 #: The paper's +- bound per error column.
-BOUND = {"y_err_mm": paper.ACCURACY_GR["position_mm"], "x_err_mm": paper.ACCURACY_GR["position_mm"],
-         "yaw_err_deg": paper.ACCURACY_GR["yaw_deg"]}
+BOUND = {"y_err_mm": paper_reference.ACCURACY_GR["position_mm"], "x_err_mm": paper_reference.ACCURACY_GR["position_mm"],
+         "yaw_err_deg": paper_reference.ACCURACY_GR["yaw_deg"]}
 
 
 def _method(trials: pd.DataFrame, label: str) -> pd.DataFrame:
@@ -73,7 +74,7 @@ def _reduction(g: pd.DataFrame, c: pd.DataFrame) -> dict[str, Any]:
 def _largest(rows: pd.DataFrame) -> dict[str, tuple[float, str]]:
     """Per error column, the largest |error| over ``rows`` and the scenario of that trial."""
     out = {}
-    for column in paper.ERROR_COLUMNS:
+    for column in paper_reference.ERROR_COLUMNS:
         values = rows[column].abs()
         at = values.idxmax()
         out[column] = (float(values[at]), str(rows.at[at, "scenario"]))
@@ -88,8 +89,8 @@ def _beyond_bound(g: pd.DataFrame) -> dict[str, tuple[float, str]]:
 def _short_of_paper(red: dict[str, Any]) -> list[str]:
     """The error columns whose reduction in ``red`` (`experiments.analysis.stats.error_reduction`), to
     0.1 %, is below the paper's."""
-    return [e for e in paper.ERROR_COLUMNS
-            if round(100 * red[e]["mean_over_scenarios"], 1) < round(100 * paper.ERROR_REDUCTION[e], 1)]
+    return [e for e in paper_reference.ERROR_COLUMNS
+            if round(100 * red[e]["mean_over_scenarios"], 1) < round(100 * paper_reference.ERROR_REDUCTION[e], 1)]
 
 
 def claims(trials: pd.DataFrame, gr: str = "gr/pid", cl: str = "cl/pid") -> dict[str, Any]:
@@ -104,14 +105,14 @@ def claims(trials: pd.DataFrame, gr: str = "gr/pid", cl: str = "cl/pid") -> dict
     out["cl_sc_docked"], out["cl_sc_n"], out["cl_sc_exact"] = int(sc.sum()), len(sc), None
     if len(sc):
         low, high = wilson_interval(int(sc.sum()), len(sc))
-        out["cl_sc"] = bool(low <= paper.SUCCESS_RATE["CL"]["SC"] <= high)
-        out["cl_sc_exact"] = round(100 * sc.mean()) == round(100 * paper.SUCCESS_RATE["CL"]["SC"])
+        out["cl_sc"] = bool(low <= paper_reference.SUCCESS_RATE["CL"]["SC"] <= high)
+        out["cl_sc_exact"] = round(100 * sc.mean()) == round(100 * paper_reference.SUCCESS_RATE["CL"]["SC"])
     others = c[c["scenario"].isin(OTHER_SCENARIOS)]
     if set(others["scenario"]) == set(OTHER_SCENARIOS):
         out["cl_others"] = not bool(others["success"].astype(bool).any())
     if len(g) and len(c):
         red = _reduction(g, c)
-        if all(red[e]["mean_over_scenarios"] is not None for e in paper.ERROR_COLUMNS):
+        if all(red[e]["mean_over_scenarios"] is not None for e in paper_reference.ERROR_COLUMNS):
             out["error_reduction"] = not _short_of_paper(red)
     outcome = [out[k] for k in CLAIMS]
     out["all"] = False if False in outcome else None if None in outcome else True
@@ -183,12 +184,12 @@ def _failures_by_scenario(rows: pd.DataFrame) -> str:
 def _gr_docks(g: pd.DataFrame, holds: bool | None) -> Verdict:
     if holds is None:
         return Verdict("gr_docks", "no trials", "100 % in every scenario", None, "no GR trials")
-    ours = f"{_rate(int(g['success'].astype(bool).sum()), len(g))} ({_counts(g, paper.SCENARIOS)})"
+    ours = f"{_rate(int(g['success'].astype(bool).sum()), len(g))} ({_counts(g, paper_reference.SCENARIOS)})"
     return Verdict("gr_docks", ours, "100 % in every scenario", holds, "" if holds else _failures_by_scenario(g))
 
 
 def _gr_bound(g: pd.DataFrame, holds: bool | None) -> Verdict:
-    bound = paper.ACCURACY_GR
+    bound = paper_reference.ACCURACY_GR
     theirs = f"+-{bound['position_mm']} mm, +-{bound['yaw_deg']} deg"
     if holds is None:
         return Verdict("gr_bound", "no trials", theirs, None, "no GR trials")
@@ -206,8 +207,9 @@ def _gr_bound(g: pd.DataFrame, holds: bool | None) -> Verdict:
 
 
 def _cl_sc(c: pd.DataFrame, holds: bool | None) -> Verdict:
-    target = paper.SUCCESS_RATE["CL"]["SC"]
-    theirs = f"{format_pct(target, 0)} ({round(target * paper.TRIALS_PER_CELL)}/{paper.TRIALS_PER_CELL})"
+    target = paper_reference.SUCCESS_RATE["CL"]["SC"]
+    cell = paper_reference.TRIALS_PER_CELL
+    theirs = f"{format_pct(target, 0)} ({round(target * cell)}/{cell})"
     sc = c[c["scenario"] == "SC"]
     if holds is None:
         return Verdict("cl_sc", "no trials", theirs, None, "no CL trials in SC")
@@ -237,15 +239,16 @@ def _cl_others(c: pd.DataFrame, holds: bool | None) -> Verdict:
 
 
 def _error_reduction(g: pd.DataFrame, c: pd.DataFrame, holds: bool | None) -> Verdict:
-    pub = paper.ERROR_REDUCTION
+    pub = paper_reference.ERROR_REDUCTION
     theirs = (f"overall {format_pct(pub['overall'])} ("
-              + ", ".join(f"{ERROR_NAMES[e]} {format_pct(pub[e])}" for e in paper.ERROR_COLUMNS) + ")")
+              + ", ".join(f"{ERROR_NAMES[e]} {format_pct(pub[e])}" for e in paper_reference.ERROR_COLUMNS) + ")")
     if holds is None:
         return Verdict("error_reduction", "not computed", theirs, None,
                        "no GR or no CL trials" if not (len(g) and len(c)) else "an error type has no reduction")
     red = _reduction(g, c)
     ours = (f"overall {format_pct(red['overall']['mean_over_scenarios'])} ("
-            + ", ".join(f"{ERROR_NAMES[e]} {format_pct(red[e]['mean_over_scenarios'])}" for e in paper.ERROR_COLUMNS)
+            + ", ".join(f"{ERROR_NAMES[e]} {format_pct(red[e]['mean_over_scenarios'])}"
+                        for e in paper_reference.ERROR_COLUMNS)
             + f"; mean over scenarios, {len(g)} GR and {len(c)} CL trials)")
     if holds:
         return Verdict("error_reduction", ours, theirs, True)

@@ -32,8 +32,7 @@ from typing import Any
 
 import pandas as pd
 
-from experiments.analysis import paper_reference as paper
-from experiments.analysis import stats
+from experiments.analysis import paper_reference, stats
 from experiments.analysis.claims import verdicts
 from experiments.runner.files import write_atomic
 from experiments.runner.outputs import TRIALS_CSV
@@ -289,10 +288,11 @@ def _reduction(doc: Document, summary: dict[str, Any]) -> None:
         e = red.get(err, {})
         rows.append([stats.error_label(err)] + [pct(e.get("per_scenario", {}).get(s, {}).get("reduction"))
                                                 for s in scen]
-                    + [pct(e.get("mean_over_scenarios")), pct(e.get("pooled")), pct(paper.ERROR_REDUCTION[err])])
+                    + [pct(e.get("mean_over_scenarios")), pct(e.get("pooled")),
+                       pct(paper_reference.ERROR_REDUCTION[err])])
     ov = red.get("overall", {})
     rows.append(["overall"] + ["" for _ in scen] + [pct(ov.get("mean_over_scenarios")), pct(ov.get("pooled")),
-                                                   pct(paper.ERROR_REDUCTION["overall"])])
+                                                   pct(paper_reference.ERROR_REDUCTION["overall"])])
     doc.table(["error", *(f"{s} [%]" for s in scen), "mean over scenarios [%]", "pooled [%]", "paper [%]"], rows)
 
 
@@ -597,7 +597,7 @@ def build_report(results_dir: str | os.PathLike[str], study: Any = None) -> tupl
         condition_figures(doc, d, {}, d.name)
     doc.h(2, "The paper's findings, as published (sec. V-B, VI)")
     doc.p("These are the paper's statements, not ours; ours are in the sections above.")
-    doc.ul(list(paper.FINDINGS))
+    doc.ul(list(paper_reference.FINDINGS))
     _manifest(doc, results)
     return _render_html(doc, title), _render_md(doc, title)
 

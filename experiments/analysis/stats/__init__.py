@@ -27,7 +27,7 @@ from typing import Any
 
 import pandas as pd
 
-from experiments.analysis import paper_reference as paper
+from experiments.analysis import paper_reference
 from experiments.analysis.stats.descriptive import (
     CI_LEVEL,
     CI_METHOD,
@@ -170,7 +170,7 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
         for key, value in entries.items():
             out[key][err] = value
     out["choices"] = {**CHOICES, "anova_response": "absolute error" if absolute else "signed error"}
-    out["paper"] = paper.as_dict()
+    out["paper"] = paper_reference.as_dict()
     return jsonable(out)
 
 

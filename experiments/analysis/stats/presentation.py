@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from experiments.analysis import paper_reference as paper
+from experiments.analysis import paper_reference
 from experiments.analysis.stats.inference import stars
 from experiments.analysis.stats.schema import ERROR_COLUMNS, find_label
 
@@ -73,7 +73,7 @@ def format_test(res: dict[str, Any]) -> str:
 
 def error_label(err: str) -> str:
     """``"y_err_mm"`` -> ``"y_err [mm]"``."""
-    return paper.ERROR_LABELS.get(err, err)
+    return paper_reference.ERROR_LABELS.get(err, err)
 
 
 def short_error(err: str) -> str:
@@ -129,15 +129,16 @@ def comparison_rows(summary: dict[str, Any]) -> list[dict[str, str]]:
         rows.append({"section": section, "quantity": quantity, "ours": ours, "paper": theirs})
 
     methods = summary.get("methods", [])
-    scen_all = list(dict.fromkeys([*paper.SCENARIOS, *summary.get("scenarios", [])]))
+    scen_all = list(dict.fromkeys([*paper_reference.SCENARIOS, *summary.get("scenarios", [])]))
     counts, cis = summary.get("success_counts", {}), summary.get("success_rate_ci", {})
-    for m in list(dict.fromkeys([*(a.lower() for a in paper.ALGORITHMS), *methods])):
+    for m in list(dict.fromkeys([*(a.lower() for a in paper_reference.ALGORITHMS), *methods])):
         lab = find_label(methods, m) or m
-        pname = paper.paper_name(lab)
+        pname = paper_reference.paper_name(lab)
+        published = paper_reference.SUCCESS_RATE[pname] if pname else {}
         for s in scen_all:
             c = counts.get(lab, {}).get(s)
             ours = "-" if c is None else format_rate(c, cis.get(lab, {}).get(s))
-            theirs = format_pct(paper.SUCCESS_RATE[pname][s], 0) if pname and s in paper.SUCCESS_RATE[pname] else "-"
+            theirs = format_pct(published[s], 0) if s in published else "-"
             if ours != "-" or theirs != "-":
                 add("Success rate", f"{display_name(lab)} {s}", ours, theirs)
 
@@ -151,25 +152,25 @@ def comparison_rows(summary: dict[str, Any]) -> list[dict[str, str]]:
         if e.get("pooled") is not None:
             ours += f" (pooled {format_pct(e.get('pooled'))})"
         add(sec, short_error(err), ours,
-            format_pct(paper.ERROR_REDUCTION[err]) if is_paper_pair else "- (paper: GR vs CL only)")
+            format_pct(paper_reference.ERROR_REDUCTION[err]) if is_paper_pair else "- (paper: GR vs CL only)")
     ov = er.get("overall", {})
     add(sec, "overall", format_pct(ov.get("mean_over_scenarios")),
-        format_pct(paper.ERROR_REDUCTION["overall"]) if is_paper_pair else "-")
+        format_pct(paper_reference.ERROR_REDUCTION["overall"]) if is_paper_pair else "-")
 
     gr = find_label(methods, "gr")
     acc = summary.get("accuracy", {}).get(gr, {}).get("all", {}) if gr else {}
     pos, yaw = acc.get("max_abs_position_mm"), acc.get("max_abs_yaw_err_deg")
     add("Accuracy GR (max |error|)", "position", "-" if pos is None else f"+-{format_number(pos)} mm",
-        f"+-{paper.ACCURACY_GR['position_mm']:.2f} mm")
+        f"+-{paper_reference.ACCURACY_GR['position_mm']:.2f} mm")
     add("Accuracy GR (max |error|)", "yaw", "-" if yaw is None else f"+-{format_number(yaw)} deg",
-        f"+-{paper.ACCURACY_GR['yaw_deg']:.2f} deg")
+        f"+-{paper_reference.ACCURACY_GR['yaw_deg']:.2f} deg")
 
     tim = summary.get("timing", {})
-    for a in paper.ALGORITHMS:
+    for a in paper_reference.ALGORITHMS:
         lab = find_label(methods, a)
         t = tim.get(lab, {}).get("median_ms") if lab else None
         add("Time per step (ours: localizer only)", a, "-" if t is None else f"{format_number(t, 1)} ms",
-            f"{paper.TIMING_MS[a]:.1f} ms")
+            f"{paper_reference.TIMING_MS[a]:.1f} ms")
 
     for err in ERROR_COLUMNS:
         v = summary.get("verdict", {}).get(err)
@@ -182,7 +183,7 @@ def comparison_rows(summary: dict[str, Any]) -> list[dict[str, str]]:
         inter = next((r for r in an.get("table", []) if r["term"] == "method:scenario"), None)
         add("Two-way ANOVA: method x scenario interaction", short_error(err),
             _f_text(inter, an.get("df_resid", 0), an.get("reason") or an.get("design", "no two-way design")),
-            f"p < {paper.INTERACTION_P_BELOW[err]:g}")
+            f"p < {paper_reference.INTERACTION_P_BELOW[err]:g}")
 
     for err in ERROR_COLUMNS:
         art = summary.get("robust", {}).get(err, {}).get("art_anova")
@@ -192,14 +193,14 @@ def comparison_rows(summary: dict[str, Any]) -> list[dict[str, str]]:
         add("ART ANOVA (rank-based): method x scenario interaction", short_error(err),
             _f_text(inter, (inter or {}).get("df_resid"),
                     art.get("reason") or (inter or {}).get("reason") or "no two-way design"),
-            f"p < {paper.INTERACTION_P_BELOW[err]:g} (ANOVA)")
+            f"p < {paper_reference.INTERACTION_P_BELOW[err]:g} (ANOVA)")
 
     for err in ERROR_COLUMNS:
         se = summary.get("simple_effects", {}).get(err, {})
-        pub = paper.SIMPLE_EFFECT_ALGORITHM[err]
+        pub = paper_reference.SIMPLE_EFFECT_ALGORITHM[err]
         for s in scen_all:
             ent = se.get("method_within_scenario", {}).get(s)
-            if ent is None and s not in paper.SCENARIOS:
+            if ent is None and s not in paper_reference.SCENARIOS:
                 continue
             theirs = f"p < {pub['p_below']:g}" if s in pub["significant_in"] else "not significant"
             add("Simple main effect of the method within scenario", f"{short_error(err)} {s}",
@@ -210,7 +211,7 @@ def comparison_rows(summary: dict[str, Any]) -> list[dict[str, str]]:
         read = (v.get("read") or {}).get("method_within_scenario", {})
         if read.get("key") not in ("welch", "rank"):
             continue
-        pub = paper.SIMPLE_EFFECT_ALGORITHM[err]
+        pub = paper_reference.SIMPLE_EFFECT_ALGORITHM[err]
         for s, ent in summary.get("robust", {}).get(err, {}).get("method_within_scenario", {}).items():
             res = ent[read["key"]]
             add(f"Robust test of the method within scenario ({read['test']})", f"{short_error(err)} {s}",
@@ -223,16 +224,16 @@ def comparison_rows(summary: dict[str, Any]) -> list[dict[str, str]]:
             ent = se.get("method_within_scenario", {}).get(s)
             pw = next((pr for pr in (ent or {}).get("pairwise", [])
                        if {pr["a"].lower(), pr["b"].lower()} == {"gr", "cl"}), None)
-            if pw is None and s not in paper.SCENARIOS:
+            if pw is None and s not in paper_reference.SCENARIOS:
                 continue
-            theirs = "significant" if s in paper.PAIRWISE_ALGORITHM[err] else "not significant"
+            theirs = "significant" if s in paper_reference.PAIRWISE_ALGORITHM[err] else "not significant"
             add("Pairwise GR vs CL (ours Holm, paper Shaffer)", f"{short_error(err)} {s}",
                 "-" if pw is None else f"p = {format_p(pw.get('p_adj'))}", theirs)
 
     for err in ERROR_COLUMNS:
         se = summary.get("simple_effects", {}).get(err, {})
-        pub_s = paper.SIMPLE_EFFECT_SCENARIO[err]
-        for a in paper.ALGORITHMS:
+        pub_s = paper_reference.SIMPLE_EFFECT_SCENARIO[err]
+        for a in paper_reference.ALGORITHMS:
             lab = find_label(methods, a)
             ent = se.get("scenario_within_method", {}).get(lab) if lab else None
             add("Simple main effect of the scenario within method", f"{short_error(err)} {a}",

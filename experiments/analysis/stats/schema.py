@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from experiments.analysis import paper_reference as paper
+from experiments.analysis import paper_reference
 
 REQUIRED_COLUMNS: tuple[str, ...] = ("scenario", "localizer", "success", "x_err_mm", "y_err_mm", "yaw_err_deg")
-ERROR_COLUMNS: tuple[str, ...] = paper.ERROR_COLUMNS
+ERROR_COLUMNS: tuple[str, ...] = paper_reference.ERROR_COLUMNS
 _BOOL_TEXT = {"true": True, "false": False, "1": True, "0": False, "1.0": True, "0.0": False,
               "yes": True, "no": False}
 
@@ -66,12 +66,12 @@ def _order(values: Iterable[Any], preferred: Sequence[str]) -> list[str]:
 
 def ordered_methods(values: Iterable[Any]) -> list[str]:
     """Unique method labels: gr, cl first, the rest sorted."""
-    return _order(values, paper.ALGORITHMS)
+    return _order(values, paper_reference.ALGORITHMS)
 
 
 def ordered_scenarios(values: Iterable[Any]) -> list[str]:
     """Unique scenarios: the paper's SC, SW, DC, TW first, the rest sorted."""
-    return _order(values, paper.SCENARIOS)
+    return _order(values, paper_reference.SCENARIOS)
 
 
 def find_label(labels: Sequence[str], name: str) -> str | None:
@@ -139,7 +139,7 @@ def method_labels(trials: pd.DataFrame) -> pd.Series:
     ctrl = trials["controller"].astype(str)
     if ctrl.nunique() <= 1:
         return loc.rename("method")
-    paper_rows = loc.str.lower().isin([a.lower() for a in paper.ALGORITHMS])
+    paper_rows = loc.str.lower().isin([a.lower() for a in paper_reference.ALGORITHMS])
     pool = ctrl[paper_rows] if paper_rows.any() else ctrl
     counts = pool.value_counts()
     ref = sorted(counts[counts == counts.max()].index)[0]

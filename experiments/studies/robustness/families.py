@@ -9,33 +9,33 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
 
 ``start_distance``
     Varies: start distance to the mouth; range: 0.8 - 2.5 m. Hard: far: fewer points per
-    rail, the neighbour seen as well as the target; near: 0.7 m to correct 10 deg. Range from
-    the issue (0.8 - 2.5 m); 0.8 m leaves the robot 0.7 m to S.
+    rail, the neighbour seen as well as the target; near: 0.7 m to correct 10 deg. 0.8 m
+    leaves the robot 0.7 m to S.
 ``start_offset``
     Varies: lateral and yaw start offset; range: +-150 mm x +-20 deg. Hard: the target
-    off the axis, the neighbour nearer the line of sight; 1.26 m to turn. Source: the issue
-    (+-150 mm / +-20 deg): a SLAM hand-over three times the paper's.
+    off the axis, the neighbour nearer the line of sight; 1.26 m to turn. Source: a SLAM
+    hand-over three times the paper's.
 ``decoy_range``
     Varies: DC from afar: distance, offset and the neighbour's gap and side; range: 1.8 - 2.5 m,
     +-100 mm x +-15 deg, gap 0.05 - 0.40 m. Hard: the identical neighbour 0.5 - 0.8 m
-    aside is as visible as the target. Source: the issue's held-out case (2.0 m, 100 mm, 15
-    deg; gaps 0.05 - 0.40 m).
+    aside is as visible as the target. Source: a start from afar (2.0 m, 100 mm, 15 deg)
+    beside an identical neighbour at any gap from 0.05 to 0.40 m.
 ``tight_walls``
     Varies: TW bay gap (walls left, right, back); range: 0.02 - 0.10 m. Hard: walls
     parallel to the rails and close: they merge with the rails' outer faces. Source: the
     paper's "no more than 100 mm" down to a hand's width.
 ``wall_gap``
     Varies: SW: the wall's gap and side; range: 0.05 - 0.40 m. Hard: at 0.30 m the wall
-    and the near rail form a line pair one rail gap apart: a false cart. Source: the issue's
-    gap range for decoys.
+    and the near rail form a line pair one rail gap apart: a false cart. Source: the
+    neighbours' gap range (``decoy_range``).
 ``clutter``
     Varies: the ``random`` scene (0-3 walls, 0-4 L-pallets, maybe a neighbour cart); range: its
     own draws; start +-100 mm x +-20 deg. Hard: L-pallets and walls form rail-like line
     pairs anywhere. Source: `dock_env.scenarios` (``random``).
 ``noisy_lidar``
     Varies: range noise sigma = a + b r, dropout; range: a 5 - 10 mm, b 0.2 - 0.5 %, dropout 2 -
-    8 %. Hard: wider lines, fewer points per rail. Source: the issue (sigma 10 mm, 8 %
-    dropouts).
+    8 %. Hard: wider lines, fewer points per rail. Source: a worn or cheaper unit, up to
+    sigma 10 mm and 8 % dropouts.
 ``coarse_lidar``
     Varies: beams per revolution of each unit; range: 200 - 400 (1.8 - 0.9 deg). Hard because
     few points per rail at range: short Hough segments. Source: cheaper units (an RPLiDAR A1
@@ -47,8 +47,8 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
 ``worn_drive``
     Varies: odometry scale error (per episode, Gaussian), motor lag, acceleration; range: sigma
     3 %; lag 0.05 - 0.20 s; accel 0.25 - 0.50 m/s^2. Hard: the prior and the EKF carried
-    by odometry drift; the drive answers late. Source: the issue (3 % scale error, 0.15 s
-    lag); accel down to half the default.
+    by odometry drift; the drive answers late. Source: worn wheels (3 % scale error) and a
+    slow motor controller; accel down to half the default.
 ``cart_dims``
     Varies: the cart: rail gap, rail length, leg length (the neighbour alike); range: 0.40 -
     0.50 m, 0.8 - 1.6 m, 0.08 - 0.20 m. Hard: other line-pair spacings and lengths (the
@@ -64,19 +64,17 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
     suite looks for what the localizers cannot take, the paper reports no de-skew, GR's far-end
     model assumes a unit at rest during a scan (`localizers.gr.beams`) and this family is what
     prices that assumption, and de-skew is measured on its own by ``cartdock realism`` and the
-    sensitivity axis ``realism`` (``<profile>_deskew``). Both ways, 16 trials (README, "GR's far
-    end from the beams"): raw 15/16 for gr/pid, 16/16 for gr/pid+ekf and gr/ppo; de-skewed 16,
-    16, 15: the same count, the EKF's |x| halved (8.1 -> 4.0 mm mean).
+    sensitivity axis ``realism`` (``<profile>_deskew``).
 ``decoys_both``
     Varies: identical carts on both sides: each one's gap; start distance and offset; range:
     gaps 0.05 - 0.40 m each; 1.36 - 2.5 m; +-100 mm x +-15 deg. Hard: two decoys, one
-    either side, each 0.5 - 0.8 m aside. Source: the issue (decoys on either or both sides).
+    either side, each 0.5 - 0.8 m aside. Source: a bay in the middle of a row of carts.
 ``decoy_moved``
     Varies: DC's neighbour shifted along the rails, turned, half the time of another make; start
     distance and offset; range: gap 0.05 - 0.40 m, shift +-0.4 m, turn +-10 deg; other cart as
     ``cart_dims``; 1.36 - 2.5 m. Hard: its rails no longer line up with the target's: it
-    can look nearer, or more like the expected pose. Source: the issue (shifted, rotated
-    neighbours of other dimensions); redrawn when it would turn into the target's envelope.
+    can look nearer, or more like the expected pose. Source: neighbours parked askew, and carts
+    of other makes; redrawn when it would turn into the target's envelope.
 ``occlusion``
     Varies: a 0.6 x 0.4 m tote (turned +-20 deg) or a standing person's feet (0.12 m, 0.15 -
     0.25 m apart) by the mouth, on the neighbour's side; range: from 0.25 - 0.35 m beside the
@@ -91,8 +89,8 @@ away on the other, the paper's hardest scene), its start offset (y, yaw) uniform
 ``walking_person``
     Varies: a person (`dock_env.people`) crossing between the robot and the cart; start
     distance; range: 0.9 - 1.15 m before the mouth, 1.2 - 1.5 m/s; 2.0 - 2.5 m. Hard because
-    legs moving through the view while the robot first looks. Source: the issue (a walking
-    person crossing the view); timed to be out of the robot's way.
+    legs moving through the view while the robot first looks. Source: people crossing the
+    aisle; timed to be out of the robot's way.
 
 A family's scene must be buildable (no solid over the robot's start, no neighbour or object in
 the target's envelope): a draw that is not is redrawn from the same stream (`MAX_REDRAWS`), which
@@ -200,7 +198,7 @@ def _short_range(rng):
     return Draw("DC", y, yaw, float(rng.uniform(1.36, 2.0)), {"lidar": {"range_max": float(rng.uniform(2.0, 3.0))}})
 
 
-WORN_ODOM_SCALE_SIGMA = 0.03  # the issue's 3 % odometry scale error, as one sigma of the per-episode scale
+WORN_ODOM_SCALE_SIGMA = 0.03  # a 3 % odometry scale error, as one sigma of the per-episode scale
 
 
 def _worn_drive(rng):

@@ -23,8 +23,9 @@ median and 95th percentile of |x_err|, |y_err|, |yaw_err| over the trials that s
 contact inside the corridor (success or off_tolerance: a wrong target's or a lost robot's
 "error" measures the other cart or the distance, not the accuracy).
 
-`TARGETS` are the issue's: PID + GR and PID + GR + EKF succeed in >= 99 % of the suite's trials
-with no collision and no wrong-target stop; the learned policy in >= 95 %.
+`TARGETS`, the suite's acceptance rule: PID + GR and PID + GR + EKF succeed in >= 99 % of the
+suite's trials with no collision and no wrong-target stop (`NO_FAILURE_OF`); the learned policy in
+>= 95 %.
 
 Every failed trial is listed in ``robustness_failures.csv`` with what it drew, two measures from
 its trajectory, ``est_rate`` (the share of steps with an estimate), ``late_est_rate`` (the same over
@@ -52,7 +53,7 @@ from experiments.runner.spec import TrialSpec
 
 OUTCOMES = ("success", "collision", "wrong_target", "off_tolerance", "lost", "timeout")
 ERRORS = ("x_err_mm", "y_err_mm", "yaw_err_deg")
-TARGETS = {"gr/pid": 0.99, "gr/pid+ekf": 0.99, "gr/ppo": 0.95}  # success over the suite (the issue)
+TARGETS = {"gr/pid": 0.99, "gr/pid+ekf": 0.99, "gr/ppo": 0.95}  # success over the suite (module docstring)
 NO_FAILURE_OF = {"gr/pid": ("collision", "wrong_target"), "gr/pid+ekf": ("collision", "wrong_target")}
 SUMMARY_JSON, TABLE_MD, FAILURES_CSV = "robustness.json", "robustness.md", "robustness_failures.csv"
 FIGURE = "robustness_success.png"

@@ -24,7 +24,7 @@ from matplotlib.cm import ScalarMappable
 from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.lines import Line2D
 
-from experiments.analysis import paper_reference as paper
+from experiments.analysis import paper_reference
 from experiments.analysis.claims import CLAIMS
 from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, figure_legend, new_figure, save_figure
 from experiments.studies.sensitivity.axes import AXES, GRID_AXES, Setting
@@ -121,7 +121,7 @@ def plot_success(table: pd.DataFrame, claims_rows: pd.DataFrame, settings: Seque
         cl_sc = [100 * sc.loc[s.name, "cl_sc_docked"] / sc.loc[s.name, "cl_sc_n"] if s.name in sc.index else np.nan
                  for _, s in points]
         ax.plot(x, cl_sc, color="0.35", ls=":", lw=1.2, marker="x", ms=4)
-        ax.axhline(100 * paper.SUCCESS_RATE["CL"]["SC"], color="0.35", lw=0.6, ls=(0, (1, 3)))
+        ax.axhline(100 * paper_reference.SUCCESS_RATE["CL"]["SC"], color="0.35", lw=0.6, ls=(0, (1, 3)))
         for i, s in points:
             if s.name in held:
                 ax.plot(i, 112, marker="*", color="gold", mec="k", ms=11, clip_on=False)
@@ -151,7 +151,7 @@ def plot_x_error(table: pd.DataFrame, settings: Sequence[Setting], out_path: str
                     lw=1.2, **_style(method))
         ax.set_yscale("log")
         ax.axhline(TOLERANCE["x_err_mm"], color="k", lw=0.8)
-        ax.axhline(paper.ACCURACY_GR["position_mm"], color="darkorange", lw=0.8, ls="--")
+        ax.axhline(paper_reference.ACCURACY_GR["position_mm"], color="darkorange", lw=0.8, ls="--")
         _set_ticks(ax, axis)
         ax.set_ylim(1, 45)
         ax.set_ylabel("max |x| [mm]", fontsize=8)

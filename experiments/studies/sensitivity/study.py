@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from experiments.analysis import paper_reference as paper
+from experiments.analysis import paper_reference
 from experiments.analysis.claims import CLAIMS, claims
 from experiments.analysis.outcomes import OUTCOME_COLUMNS, outcome_table
 from experiments.runner.files import write_atomic, write_json
@@ -145,7 +145,8 @@ def sensitivity_summary(table: pd.DataFrame, claims_rows: pd.DataFrame, settings
                   for r in claims_rows.to_dict("records")]
     return {"axes": {a.name: {"label": a.label, "default": a.default, "values": list(a.values)} for a in AXES.values()},
             "grid_axes": list(GRID_AXES), "methods": list(METHODS), "pairings": [list(p) for p in PAIRINGS],
-            "claims": dict(CLAIMS), "paper": {"success_rate": paper.SUCCESS_RATE, "accuracy_gr": paper.ACCURACY_GR},
+            "claims": dict(CLAIMS),
+            "paper": {"success_rate": paper_reference.SUCCESS_RATE, "accuracy_gr": paper_reference.ACCURACY_GR},
             "settings": per_setting, "claims_per_setting": claims_out, "paper_region": paper_region(claims_rows),
             **timing}
 
