@@ -94,3 +94,36 @@ def test_update_docs_fills_marked_blocks_and_stamps_them(tmp_path):
 def test_update_docs_refuses_unknown_studies(tmp_path):
     with pytest.raises(ValueError, match="no docs table for nosuch"):
         docs_tables.update_docs({"nosuch": tmp_path}, tmp_path)
+
+
+def _shell_commands() -> list[tuple[str, str]]:
+    """(page, command line) of every ``cartdock ...`` line in a bash fence of README.md and docs/."""
+    import re
+    import shlex
+
+    found = []
+    for page in MARKDOWN:
+        for block in re.findall(r"```bash\n(.*?)```", page.read_text(encoding="utf-8"), re.S):
+            for line in block.replace("\\\n", " ").splitlines():
+                words = shlex.split(line, comments=True)
+                while words and "=" in words[0]:  # VAR=value before the command
+                    words = words[1:]
+                if words and Path(words[0]).name == "cartdock":
+                    found.append((page.name, " ".join(words[1:])))
+    return found
+
+
+@pytest.mark.parametrize("page, command", _shell_commands())
+def test_every_cartdock_line_of_the_docs_is_a_valid_command(page, command, monkeypatch):
+    """The shell examples are not run (some take minutes), but each parses: its command and its
+    options exist and take the values given (a renamed option cannot rot an example)."""
+    import shlex
+
+    from experiments import cli
+
+    argv = shlex.split(command)
+    monkeypatch.syspath_prepend(str(ROOT / "docs" / "examples"))  # the plugin example's module
+    try:
+        cli.build_parser(cli._chosen(argv)).parse_args(argv)
+    except SystemExit as stop:
+        assert stop.code == 0, f"{page}: cartdock {command}"  # 0: --help

@@ -150,7 +150,8 @@ def test_only_the_papers_protocol_enters_the_verdict(tmp_path):
 
 def test_cartdock_paper_prints_the_verdict_after_its_table(monkeypatch, tmp_path):
     trials = paper_table(cl_docked={"SC": 9})
-    monkeypatch.setattr(paper_study, "summarize_parts", lambda rows, *a, **k: {"paper": stats.summarize(rows)})
+    monkeypatch.setattr("experiments.studies.parts.summarize_parts",
+                        lambda rows, *a, **k: {"paper": stats.summarize(rows)})
     monkeypatch.setattr("experiments.reporting.snapshots.plot_recognition", lambda *a, **k: None)
     study = paper_study.PaperStudy()
     summary = study.analyse(trials, tmp_path, type("Options", (), {"seed": 0})(), {})
