@@ -82,7 +82,7 @@ def add_shared_options(parser: argparse.ArgumentParser, study_name: str) -> None
                        help="delete the results already in DIR and run every trial again (needed when DIR holds a "
                             "study made with other settings)")
     group.add_argument("--no-progress", dest="progress", action="store_false",
-                       help="no progress bar (on stderr) while trials run")
+                       help="no progress bar while trials run, nor the line on compiling the kernels (stderr)")
 
 
 def _outputs_epilog(study) -> str:

@@ -41,20 +41,20 @@ class _Lazy:
 BUILT_IN = {
     "paper": _Lazy("experiments.studies.paper:PaperStudy",
                    "the paper's 72-trial study for GR and CL, statistics, figures, report"),
-    "filters": _Lazy("experiments.studies.filters:FiltersStudy",
+    "filters": _Lazy("experiments.studies.filters_study:FiltersStudy",
                      "raw vs EKF/UKF-filtered estimates, paper protocol and a harder set"),
-    "realism": _Lazy("experiments.studies.realism:RealismStudy",
+    "realism": _Lazy("experiments.studies.realism_study:RealismStudy",
                      "each sensing and timing effect alone and all together, for GR, the paper's GR and CL with "
                      "raw, EKF, UKF and scale-UKF beliefs, with and without de-skew"),
-    "sensitivity": _Lazy("experiments.studies.sensitivity.study:SensitivityStudy",
+    "sensitivity": _Lazy("experiments.studies.sensitivity.command:SensitivityStudy",
                          "each sensor, geometry and timing assumption alone, then two jointly: where the paper's "
                          "GR/CL numbers hold"),
-    "sweep": _Lazy("experiments.studies.sweep.grid:SweepStudy",
+    "sweep": _Lazy("experiments.studies.sweep.study:SweepStudy",
                    "a grid of start offsets, distances, scenarios and methods: the docking envelope"),
     "robustness": _Lazy("experiments.studies.robustness.study:RobustnessStudy",
                         "the robustness suite: families of hard trials beyond the paper's protocol x GR/PID, "
                         "GR/PID+EKF, GR/PPO, CL/PID; table, figure, report"),
-    "learned": _Lazy("experiments.studies.learned.study:LearnedStudy",
+    "learned": _Lazy("experiments.studies.learned.command:LearnedStudy",
                      "learned policies (estimate or scan) vs PID (raw, EKF) on the paper, hard, worn and "
                      "robustness sets"),
 }
@@ -142,7 +142,8 @@ def options_for(study: Any, **values: Any) -> argparse.Namespace:
 
 def _warm_up_kernels() -> None:
     """Compile GR's numba kernels (or load them from numba's cache) before the trials, saying so on
-    stderr: the time stays out of the trial timer and the progress bar's ETA."""
+    stderr (with the progress bar; without it, silently): the time stays out of the trial timer
+    and the progress bar's ETA."""
     print("GR's numba kernels: compiling on a first run (a minute or two), loading from the cache after ... ",
           end="", file=sys.stderr, flush=True)
     from localizers.warmup import warm_up
@@ -162,6 +163,7 @@ def run(study: Any, options: argparse.Namespace | None = None, **values: Any) ->
     from experiments.runner.outputs import TRIAL_OUTPUTS
     from experiments.runner.run import run_recorded
     from experiments.runner.store import clear_results
+    from localizers.warmup import warm_up
 
     study = get(study) if isinstance(study, str) else study
     options = options if options is not None else options_for(study, **values)
@@ -176,7 +178,7 @@ def run(study: Any, options: argparse.Namespace | None = None, **values: Any) ->
                 print(f"--force: deleted {removed} result files from {out}", file=sys.stderr)
         trials, timing = run_recorded(specs, out, options.jobs, name=study.name, config=config,
                                       progress=options.progress, backend=options.backend, address=options.address,
-                                      prepare=_warm_up_kernels)
+                                      prepare=_warm_up_kernels if options.progress else warm_up)
         summary = study.analyse(trials, out, options, timing)
         write_report(out, study)
     return {**summary, **{k: v for k, v in timing.items() if k not in summary}}
