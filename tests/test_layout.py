@@ -1,6 +1,6 @@
 """The code's layout: no import circle anywhere in the four packages, dependencies flow one way
-(experiments -> controllers, localizers -> dock_env), and the command line's table reads no
-simulator module."""
+(experiments -> controllers, localizers -> dock_env), and the command line's table, every
+command's help and its argument errors read no simulator module."""
 
 import ast
 import subprocess
@@ -99,10 +99,37 @@ def test_dependencies_flow_one_way_between_packages():
     assert wrong == []
 
 
+#: The modules that a command's table, help or argument error must not read.
+HEAVY = ("dock_env", "localizers", "controllers", "numpy", "gymnasium", "pandas", "torch", "matplotlib")
+#: Tools whose options come from the simulator's tables: ``train``'s from the training configuration
+#: (`experiments.training`: algorithms, observations, curricula, env settings).
+READS_THE_SIMULATOR = ("train",)
+
+
+def _heavy_modules_read(argv: list[str]) -> list[str]:
+    """The modules of `HEAVY` that ``cartdock ARGV`` has imported when it exits, in a fresh interpreter."""
+    code = (f"import sys\nfrom experiments import cli\ntry:\n    cli.main({argv!r})\nexcept SystemExit:\n    pass\n"
+            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {HEAVY!r}))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.stdout.strip(), done.stderr
+    return ast.literal_eval(done.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.parametrize("argv", [["--help"], ["no-such-command"]])
 def test_the_command_table_imports_no_simulator_module(argv):
-    heavy = ("dock_env", "localizers", "controllers", "numpy", "gymnasium", "pandas", "torch")
-    code = (f"import sys\nfrom experiments import cli\ntry:\n    cli.main({argv!r})\nexcept SystemExit:\n    pass\n"
-            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {heavy!r}))\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert done.stdout.strip().splitlines()[-1] == "[]", done.stdout + done.stderr
+    assert _heavy_modules_read(argv) == []
+
+
+def _commands() -> list[list[str]]:
+    """Every command's ``--help`` (but `READS_THE_SIMULATOR`'s) and every study's unknown option (a
+    tool's would check its string defaults, e.g. ``--localizer oracle``, against the simulator's tables)."""
+    from experiments import cli, studies
+
+    tools = [name for name in cli.TOOLS if name not in READS_THE_SIMULATOR]
+    return [*([name, "--help"] for name in (*studies.catalog(), *tools)),
+            *([name, "--no-such-option"] for name in studies.catalog())]
+
+
+@pytest.mark.parametrize("argv", _commands(), ids=" ".join)
+def test_a_commands_help_and_argument_errors_import_no_simulator_module(argv):
+    assert _heavy_modules_read(argv) == []

@@ -4,28 +4,17 @@ UKF-filtered ones, on the paper protocol and on the harder set.
 Per condition, localizer and controller: success, the spread (standard deviation over trials)
 of y_err and yaw_err at the stop point, mean |x_err|, and the jitter along the approach: the
 median over trials of each trial's standard deviation of (estimate - truth) for the raw
-localizer output, and of (belief - truth) for what the controller acted on.
+localizer output, and of (belief - truth) for what the controller acted on. The study's options and
+trials are `experiments.studies.filters_study`.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-
-from dock_env import PAPER_SCENARIOS
-from experiments.runner.conditions import HARD_LIDAR, HARD_OFFSET_LIMITS, build_trials
-from experiments.runner.files import write_atomic
-from experiments.runner.outputs import TRIALS_CSV, Output
-from experiments.runner.spec import TrialSpec
-from experiments.studies.base import PART_OUTPUTS, add_repetitions
-from experiments.studies.parts import summarize_parts
-
-FILTER_LOCALIZERS = ("gr", "gr_faithful", "cl")
-FILTERS_CSV = "filters.csv"
 
 TABLE_COLUMNS = ["condition", "localizer", "controller", "n", "success_pct", "y_err_std_mm", "yaw_err_std_deg",
                  "x_err_abs_mean_mm", "est_y_jitter_mm", "belief_y_jitter_mm", "est_yaw_jitter_deg",
@@ -136,44 +125,3 @@ def plot_filter_study(table: pd.DataFrame, out_path: str | os.PathLike[str]) -> 
     handles = [Patch(color=colours[c], label=c) for c in ctrls]
     figure_legend(fig, handles, ncols=len(handles), title="controller (pid: raw localizer estimates)")
     return save_figure(fig, out_path)
-
-
-def filters_trials(reps: int = 3, base_seed: int = 0, quick: bool = False) -> list[TrialSpec]:
-    """Raw vs EKF vs UKF with GR, the paper's GR and CL, on the paper protocol and on the harder set."""
-    ctrls = ["pid", "pid+ekf", "pid+ukf"]
-    paper = build_trials(localizers=FILTER_LOCALIZERS, controllers_=ctrls, reps=2 if quick else reps,
-                         base_seed=base_seed, starts=1 if quick else None)
-    hard = build_trials(localizers=FILTER_LOCALIZERS, controllers_=ctrls, scenarios=(*PAPER_SCENARIOS, "random"),
-                        reps=1 if quick else reps, base_seed=base_seed, condition="hard", starts=1 if quick else 3)
-    return paper + hard
-
-
-class FiltersStudy:
-    name = "filters"
-    summary = "raw vs EKF/UKF-filtered estimates, paper protocol and a harder set"
-    outputs = (*PART_OUTPUTS, Output(FILTERS_CSV, "raw vs EKF vs UKF per localizer"))
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        add_repetitions(parser)
-
-    def trials(self, options: argparse.Namespace) -> list[TrialSpec]:
-        return filters_trials(options.reps, options.seed, options.quick)
-
-    def config(self, options: argparse.Namespace) -> dict:
-        return {"reps": options.reps, "base_seed": options.seed, "quick": options.quick, "hard_lidar": HARD_LIDAR,
-                "hard_offset_limits": HARD_OFFSET_LIMITS}
-
-    def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
-        summaries = summarize_parts(trials, out, method="gr/pid+ekf", baseline="gr", timing=timing)
-        table = filter_table(pd.read_csv(out / TRIALS_CSV))  # the table as saved, as a re-analysis reads it
-        write_atomic(out / FILTERS_CSV, table.to_csv(index=False, float_format="%.6g"))
-        plot_filter_study(table, out / "figures" / "filters.png")
-        return {"table": table.to_dict("records"), "parts": summaries}
-
-    def headline(self, summary: dict) -> str:
-        return format_filter_table(pd.DataFrame(summary["table"], columns=TABLE_COLUMNS))
-
-    def report(self, doc, out: Path) -> None:
-        from experiments.reporting.report import protocol_sections
-
-        protocol_sections(doc, out)

@@ -13,12 +13,12 @@ Per profile variant (``ideal``, ..., ``skew-deskew``, ``paper-deskew``) the stud
 statistics as ``summary_profile-<variant>.json`` (the prefix keeps the ``paper`` profile apart from
 the paper condition's ``summary.json``); `realism_table` reduces the trials to one row per
 (profile, de-skew, localizer, controller): success, and the largest |x|, |y|, |yaw| at the stop over
-the docked trials (the paper's +- bound; none when no trial docked).
+the docked trials (the paper's +- bound; none when no trial docked). The study's options and report
+are `experiments.studies.realism_study`.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
 from typing import Any
@@ -33,13 +33,8 @@ from dock_env.realism import PROFILES, realism_kwargs
 from experiments.analysis.outcomes import outcome_table
 from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
 from experiments.runner.conditions import build_trials
-from experiments.runner.files import write_atomic
-from experiments.runner.outputs import TRIALS_CSV, Output
 from experiments.runner.spec import TrialSpec
-from experiments.studies.base import PART_OUTPUTS, add_repetitions
-from experiments.studies.parts import summarize_parts
 
-REALISM_CSV = "realism.csv"
 REALISM_LOCALIZERS = ("gr", "gr_faithful", "cl")
 REALISM_CONTROLLERS = ("pid", "pid+ekf", "pid+ukf", "pid+ukf_scale")
 #: The profiles with rotating scans: the only ones where de-skew changes what the localizer sees.
@@ -200,56 +195,3 @@ def plot_realism(table: pd.DataFrame, out_dir: str | os.PathLike[str]) -> list[P
     out = Path(out_dir)
     return [plot_realism_success(table, out / REALISM_FIGURES["success"]),
             plot_realism_errors(table, out / REALISM_FIGURES["errors"])]
-
-
-def report_section(doc, results: Path) -> None:
-    """The section of the study's table (``realism.csv``) and figures."""
-    from experiments.analysis import stats
-    from experiments.reporting.report import condition_figures
-
-    table = pd.read_csv(results / REALISM_CSV)
-    doc.h(2, "Realism profiles")
-    doc.p("Each sensing and timing effect of dock_env.realism alone, and all together (paper), on the paper "
-          "protocol: success, and the largest |x|, |y|, |yaw| at the stop over the docked trials (-: none "
-          "docked). The statistics of each profile follow in their own sections.")
-    condition_figures(doc, results / "figures", {}, "")
-    doc.table(["profile", "de-skew", "localizer", "controller", "docked / trials", "max |x| mm", "max |y| mm",
-               "max |yaw| deg"],
-              [[r.profile, "yes" if r.deskew else "no", stats.display_name(r.localizer), r.controller,
-                f"{r.docked}/{r.n}", *(stats.format_number(None if pd.isna(v) else v, d) for v, d in
-                                       ((r.max_abs_x_mm, 1), (r.max_abs_y_mm, 2), (r.max_abs_yaw_deg, 2)))]
-               for r in table.itertuples()])
-
-
-class RealismStudy:
-    name = "realism"
-    summary = ("each sensing and timing effect alone and all together, for GR, the paper's GR and CL with raw, EKF, "
-               "UKF and scale-UKF beliefs, with and without de-skew")
-    outputs = (*PART_OUTPUTS,
-               Output(REALISM_CSV, "success and stop errors per profile, localizer, controller, de-skew"))
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        add_repetitions(parser)
-
-    def trials(self, options: argparse.Namespace) -> list[TrialSpec]:
-        return realism_trials(options.reps, options.seed, options.quick)
-
-    def config(self, options: argparse.Namespace) -> dict:
-        return {"reps": options.reps, "base_seed": options.seed, "quick": options.quick,
-                "profiles": {p: realism_kwargs(p) for p in PROFILES}, "deskew_profiles": DESKEW_PROFILES}
-
-    def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
-        summarize_parts(trials, out, method="gr", baseline="cl", timing=timing, split=split_variants, figures=False)
-        table = realism_table(pd.read_csv(out / TRIALS_CSV))
-        write_atomic(out / REALISM_CSV, table.to_csv(index=False, float_format="%.6g"))
-        plot_realism(table, out / "figures")
-        return {"table": table.to_dict("records")}
-
-    def headline(self, summary: dict) -> str:
-        return format_realism_table(pd.DataFrame(summary["table"], columns=TABLE_COLUMNS))
-
-    def report(self, doc, out: Path) -> None:
-        from experiments.reporting.report import protocol_sections
-
-        report_section(doc, out)
-        protocol_sections(doc, out, figures=False)

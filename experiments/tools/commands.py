@@ -1,7 +1,8 @@
 """The command line's tools (every ``cartdock`` command that is not a study): each an object with
 ``add_arguments(parser)`` and ``run(args) -> exit status``, the heavy modules imported in ``run``
-(or, for options whose choices come from them, in ``add_arguments``), so the table in
-`experiments.cli` costs nothing to read."""
+(or, for a name checked against the simulator's tables, by the option's type when it is given), so
+the table in `experiments.cli` and a tool's ``--help`` cost nothing to read (``train``'s options
+come from the training configuration, which reads them in `experiments.training`)."""
 
 from __future__ import annotations
 
@@ -13,18 +14,31 @@ from pathlib import Path
 from experiments.studies.base import controller_label, localizer_name, positive_int
 
 
-def _scenario_names() -> tuple[str, ...]:
+def _scenario_name(text: str) -> str:
+    """An argparse type: a scenario of `dock_env.SCENARIOS`."""
     import dock_env
 
-    return tuple(dock_env.SCENARIOS)
+    if text not in dock_env.SCENARIOS:
+        raise argparse.ArgumentTypeError(f"unknown scenario {text!r}; valid: {', '.join(dock_env.SCENARIOS)}")
+    return text
+
+
+def _lidar_preset_name(text: str) -> str:
+    """An argparse type: a lidar preset of `dock_env.lidar_presets.LIDAR_PRESETS`."""
+    from dock_env.lidar_presets import LIDAR_PRESETS
+
+    if text not in LIDAR_PRESETS:
+        raise argparse.ArgumentTypeError(f"unknown lidar preset {text!r}; valid: {', '.join(sorted(LIDAR_PRESETS))}")
+    return text
 
 
 class Demo:
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--out", default="results/demo", metavar="DIR",
                             help="writes DIR/demo.png, demo.gif, demo.json")
-        parser.add_argument("--scenario", default="DC", choices=_scenario_names(),
-                            help="scenario (paper Fig. 1/9; random: a seeded cluttered scene)")
+        parser.add_argument("--scenario", default="DC", type=_scenario_name, metavar="NAME",
+                            help="a scenario of dock_env.SCENARIOS (paper Fig. 1/9; random: a seeded cluttered "
+                                 "scene)")
         parser.add_argument("--localizer", default="oracle", type=localizer_name,
                             help="a registered localizer name (oracle: the truth plus noise)")
         parser.add_argument("--seed", type=int, default=0, help="episode seed (scene, sensor noise, odometry drift)")
@@ -52,7 +66,8 @@ def _needs_rosbags(command: str) -> None:
 class Record:
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--out", required=True, metavar="BAG", help="the bag directory to write (must not exist)")
-        parser.add_argument("--scenario", default="SC", choices=_scenario_names(), help="scenario")
+        parser.add_argument("--scenario", default="SC", type=_scenario_name, metavar="NAME",
+                            help="a scenario of dock_env.SCENARIOS")
         parser.add_argument("--localizer", default="gr", type=localizer_name, help="a registered localizer name")
         parser.add_argument("--controller", default="pid", type=controller_label, metavar="NAME[+FILTER]",
                             help="the controller, e.g. pid, pid+ekf, ppo")
@@ -75,8 +90,6 @@ class Record:
 
 class Replay:
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        from dock_env.lidar_presets import LIDAR_PRESETS
-
         parser.add_argument("bag", metavar="BAG", help="a ROS 2 bag directory (sqlite3 or MCAP) or a ROS 1 .bag file")
         parser.add_argument("--out", required=True, metavar="DIR", help="results folder")
         parser.add_argument("--localizer", default="gr", type=localizer_name, help="a registered scan localizer")
@@ -89,10 +102,10 @@ class Replay:
                             help="a laser frame's pose in --frame (m, m, rad), instead of /tf_static (repeatable)")
         parser.add_argument("--odom", default="/odom", metavar="TOPIC", help="nav_msgs/Odometry topic")
         parser.add_argument("--no-deskew", action="store_true", help="do not de-skew rotating scans by odometry")
-        parser.add_argument("--lidar-noise", default=None, metavar="PRESET", choices=sorted(LIDAR_PRESETS),
+        parser.add_argument("--lidar-noise", default=None, metavar="PRESET", type=_lidar_preset_name,
                             help="the units' range noise, dropout and incidence limit, which a LaserScan does not "
-                                 "carry, from this lidar preset (default: CartDock's default lidar's); the beams and "
-                                 "mounts are read from the bag")
+                                 "carry, from this lidar preset of dock_env.lidar_presets (default: CartDock's "
+                                 "default lidar's); the beams and mounts are read from the bag")
 
     def run(self, args: argparse.Namespace) -> int:
         _needs_rosbags("replay")

@@ -269,7 +269,8 @@ def test_the_robustness_set_gives_every_controller_the_suites_draws(tiny_ppo):
     the baselines and every policy, with the navigation prior as `cartdock robustness` runs them."""
     from controllers.policy_io import SHIPPED
     from experiments.studies.learned.study import PolicyEntry, learned_trials
-    from experiments.studies.robustness.families import QUICK_N, family_draws
+    from experiments.studies.robustness import QUICK_N
+    from experiments.studies.robustness.families import family_draws
 
     families = ["wall_gap", "start_offset"]
     other = str(tiny_ppo[0] / "model.zip")

@@ -111,7 +111,7 @@ def test_reduced_paper_protocol_end_to_end(tmp_path):
     (["paper", "--localizer", "icp"], "unknown localizer 'icp'; valid: oracle, gr, gr_faithful, cl"),
     (["paper", "--controller", "mpc"], "unknown controller 'mpc'"),
     (["paper", "--controller", "pid+kalman"], "unknown filter 'kalman'"),
-    (["demo", "--scenario", "XX"], "invalid choice"),
+    (["demo", "--scenario", "XX"], "unknown scenario 'XX'; valid: SC, SW, DC, TW, random"),
 ])
 def test_bad_cli_arguments_give_a_clear_error(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_info:

@@ -12,6 +12,7 @@ from experiments.cli import main
 from experiments.runner.conditions import make_env
 from experiments.runner.run import run_trials
 from experiments.runner.spec import TrialSpec
+from experiments.studies.robustness import QUICK_N
 from experiments.studies.robustness import families as robustness
 from experiments.studies.robustness import summary as robustness_summary
 
@@ -179,7 +180,7 @@ def test_a_small_suite_runs_end_to_end_resumes_and_refuses_other_settings(tmp_pa
                  "report.html", "figures/robustness_success.png"):
         assert (out / name).is_file(), name
     summary = json.loads((out / "robustness.json").read_text())
-    assert summary["cells"]["gr/pid"]["all"]["n"] == 2 * robustness.QUICK_N
+    assert summary["cells"]["gr/pid"]["all"]["n"] == 2 * QUICK_N
     assert summary["prior"] is True
     report = (out / "report.html").read_text()
     assert "Robustness suite" in report
@@ -196,7 +197,7 @@ def test_the_quick_suite_runs_end_to_end(tmp_path):
     assert main(["robustness", "--out", str(tmp_path), "--quick", "--jobs", "2", "--no-progress"]) == 0
     summary = json.loads((tmp_path / "robustness.json").read_text())
     assert summary["families"] == list(robustness.FAMILIES)
-    assert all(summary["cells"][m]["all"]["n"] == robustness.QUICK_N * len(robustness.FAMILIES)
+    assert all(summary["cells"][m]["all"]["n"] == QUICK_N * len(robustness.FAMILIES)
                for m in robustness.METHODS)
 
 

@@ -38,7 +38,6 @@ sd of x, y, yaw over the successful trials), the median time to stop and the med
 
 from __future__ import annotations
 
-import argparse
 import io
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -50,9 +49,8 @@ import pandas as pd
 
 from dock_env import PAPER_SCENARIOS
 from experiments.analysis.stats import wilson_interval
-from experiments.runner.files import write_atomic, write_json
-from experiments.runner.outputs import TRAJECTORIES_CSV, Output
-from experiments.runner.provenance import manifest
+from experiments.runner.files import write_atomic
+from experiments.studies.learned import DEFAULT_SETS
 
 BASELINES = ("pid", "pid+ekf")
 HARD_SCENARIOS = (*PAPER_SCENARIOS, "random")
@@ -91,7 +89,8 @@ def _robustness_set(request: SetRequest, controllers_: Sequence[str]) -> list:
     """`experiments.studies.robustness.families.suite_trials` of ``request.families``: DEFAULT_N draws per family
     (QUICK_N with ``quick``; ``reps`` does not apply), with the navigation prior, as ``cartdock
     robustness`` runs them."""
-    from experiments.studies.robustness.families import DEFAULT_N, QUICK_N, suite_trials
+    from experiments.studies.robustness import DEFAULT_N, QUICK_N
+    from experiments.studies.robustness.families import suite_trials
 
     methods = [f"{loc}/{ctrl}" for loc in request.localizers for ctrl in controllers_]
     return suite_trials(request.families, methods, QUICK_N if request.quick else DEFAULT_N, request.base_seed)
@@ -101,7 +100,6 @@ TRIAL_SETS: dict[str, TrialSet] = {"paper": _protocol_set("paper", PAPER_SCENARI
                                    "hard": _protocol_set("hard", HARD_SCENARIOS),
                                    "worn": _protocol_set("worn", HARD_SCENARIOS),
                                    "robustness": _robustness_set}
-DEFAULT_SETS = ("paper", "hard", "worn")  # robustness (17 families x 16 draws) on request
 
 
 @dataclass(frozen=True)
@@ -312,96 +310,3 @@ def policies_markdown(policies: dict) -> str:
         lines.append(f"| {method} | {p['observation']} | `{p['path']}` | {p['training'].get('timesteps', '-')} "
                      f"| {'-' if wall is None else f'{wall / 60:.1f} min'} | {p['predict_ms']:.2f} |")
     return "\n".join(lines) + "\n"
-
-
-class LearnedStudy:
-    name = "learned"
-    summary = "learned policies (estimate or scan) vs PID (raw, EKF) on the paper, hard, worn and robustness sets"
-    outputs = (Output("summary*.json", "success rates, error statistics, ANOVA, wall times"),
-               Output("figures*/*.png", "trajectories, error box plots, success rates; figures_learned/learned.png"),
-               Output("learned.json", "the learned policy against PID, with each policy's training record"),
-               Output("learned.md", "the same table in Markdown"),
-               Output("learned.csv", "the same table, one row per set, localizer and controller"))
-
-    def __init__(self) -> None:
-        self._loaded: dict[tuple, dict] = {}
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        from experiments.studies.base import add_repetitions, comma_names, localizer_name
-
-        add_repetitions(parser)
-        parser.add_argument("--algo", default="ppo", choices=("ppo", "sac"), help="the learned policy's algorithm")
-        parser.add_argument("--policy", action="append", default=[], metavar="[LABEL=]PATH",
-                            help="a saved model zip, estimate or scan observation, or 'shipped' (repeatable; "
-                                 "default: the shipped policy)")
-        parser.add_argument("--localizer", action="append", default=[], type=localizer_name, metavar="NAME",
-                            help="localizers to run (repeatable; default: oracle and gr)")
-        parser.add_argument("--set", type=comma_names, action="extend", default=[], metavar="NAME[,NAME]",
-                            help=f"trial sets: {', '.join(TRIAL_SETS)} (repeatable; default: "
-                                 f"{', '.join(DEFAULT_SETS)})")
-        parser.add_argument("--families", type=comma_names, default=None, metavar="F[,F]",
-                            help="robustness families of --set robustness (default: all 17)")
-
-    def _policies(self, options: argparse.Namespace) -> tuple[list[PolicyEntry], dict]:
-        """The policy entries and the loaded policies by controller label (loaded once: fail now on an
-        unknown algo or a missing file)."""
-        import controllers
-
-        key = (options.algo, tuple(options.policy))
-        if key not in self._loaded:
-            entries = parse_policies(options.policy)
-            loaded = {(f"{options.algo}@{e.label}" if e.label else options.algo):
-                      controllers.make(options.algo, path=e.path) for e in entries}
-            self._loaded[key] = {"entries": entries, "loaded": loaded}
-        return self._loaded[key]["entries"], self._loaded[key]["loaded"]
-
-    def _by_set(self, options: argparse.Namespace) -> dict[str, list]:
-        entries, _ = self._policies(options)
-        return learned_trials(options.algo, self._localizers(options), BASELINES, options.reps, options.seed,
-                              options.quick, options.set or list(DEFAULT_SETS), entries, options.families)
-
-    @staticmethod
-    def _localizers(options: argparse.Namespace) -> list[str]:
-        return list(options.localizer) or ["oracle", "gr"]
-
-    def trials(self, options: argparse.Namespace) -> list:
-        return [spec for specs in self._by_set(options).values() for spec in specs]
-
-    def config(self, options: argparse.Namespace) -> dict:
-        _, loaded = self._policies(options)
-        return {"algo": options.algo,
-                "policies": {m: {"path": str(p.path), "config": p.config} for m, p in loaded.items()},
-                "reps": options.reps, "base_seed": options.seed, "quick": options.quick,
-                "localizers": self._localizers(options), "baselines": list(BASELINES),
-                "sets": list(options.set or DEFAULT_SETS),
-                "families": None if options.families is None else list(options.families)}
-
-    def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
-        from experiments.studies.learned.policy_record import predict_ms, training_record
-        from experiments.studies.parts import summarize_parts
-
-        _, loaded = self._policies(options)
-        localizers = self._localizers(options)
-        ref = "gr" if "gr" in localizers else localizers[0]
-        summarize_parts(trials, out, method=f"{ref}/{next(iter(loaded))}", baseline=ref, timing=timing)
-        set_of = {spec.trial_id: name for name, specs in self._by_set(options).items() for spec in specs}
-        trials = pd.read_csv(out / "trials.csv")
-        trials["path_length_m"] = trials["trial_id"].map(path_lengths(pd.read_csv(out / TRAJECTORIES_CSV)))
-        table = learned_table(trials, set_of)
-        described = {m: {"path": str(p.path), "observation": p.observation_mode, "training": training_record(p),
-                         "predict_ms": predict_ms(p)} for m, p in loaded.items()}
-        config = self.config(options)
-        write_json(out / "learned.json", manifest(study="learned", table=table, policy_records=described, **config))
-        markdown = learned_markdown(table) + "\n" + policies_markdown(described)
-        write_atomic(out / "learned.md", markdown)
-        write_atomic(out / "learned.csv", pd.DataFrame(table_rows(table)).to_csv(index=False))
-        learned_figure(table, out / "figures_learned" / "learned.png")
-        return {"table": table, "markdown": markdown}
-
-    def headline(self, summary: dict) -> str:
-        return summary["markdown"]
-
-    def report(self, doc, out: Path) -> None:
-        from experiments.reporting.report import protocol_sections
-
-        protocol_sections(doc, out)

@@ -126,12 +126,10 @@ from dock_env.scenarios import build_scene
 from dock_env.specs import CartSpec, LidarSpec
 from experiments.runner import env_overrides
 from experiments.runner.spec import DEFAULT_START_DISTANCE, TrialSpec, check_choices, name_key, trial_seed
+from experiments.studies.robustness import DEFAULT_N, METHODS
 from experiments.studies.sweep.grid import split_method
 
 CONDITION = "robustness"
-METHODS = ("gr/pid", "gr/pid+ekf", "gr/ppo", "cl/pid")
-DEFAULT_N = 16  # trials per family: the whole suite in about 10 minutes on 2 jobs here
-QUICK_N = 2  # trials per family with --quick (CI)
 PAPER_OFFSET = (0.05, math.radians(10.0))  # (y m, yaw rad) bounds of the paper's start offsets
 
 

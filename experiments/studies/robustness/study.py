@@ -8,6 +8,7 @@ from pathlib import Path
 
 from experiments.runner.outputs import Output
 from experiments.studies.base import comma_names, positive_int
+from experiments.studies.robustness import DEFAULT_N, METHODS, QUICK_N
 
 
 class RobustnessStudy:
@@ -20,13 +21,12 @@ class RobustnessStudy:
                Output("figures/*.png", "success per family and method"))
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        from experiments.studies.robustness.families import DEFAULT_N, FAMILIES, METHODS, QUICK_N
-
         parser.add_argument("--quick", action="store_true", help=f"{QUICK_N} trials per family (CI)")
         parser.add_argument("--n", type=positive_int, default=None,
                             help=f"trials per family (default {DEFAULT_N}; {QUICK_N} with --quick)")
         parser.add_argument("--families", type=comma_names, default=None, metavar="A,B",
-                            help=f"comma-separated families (default: all): {', '.join(FAMILIES)}")
+                            help="comma-separated families (default: all; experiments.studies.robustness.families "
+                                 "describes each, and a wrong name is refused with the list)")
         parser.add_argument("--methods", type=comma_names, default=None, metavar="A,B",
                             help="comma-separated LOCALIZER/CONTROLLER[+FILTER] labels (default: "
                                  f"{', '.join(METHODS)})")
@@ -34,7 +34,7 @@ class RobustnessStudy:
                             help="run the localizers without the navigation prior (the paper's, prior-free)")
 
     def _settings(self, options: argparse.Namespace) -> dict:
-        from experiments.studies.robustness.families import DEFAULT_N, FAMILIES, METHODS, QUICK_N
+        from experiments.studies.robustness.families import FAMILIES
 
         if options.n is not None and options.quick:
             raise ValueError("--n and --quick exclude each other (--quick is a few trials per family)")

@@ -15,7 +15,6 @@ usual trials files.
 
 from __future__ import annotations
 
-import argparse
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,28 +25,15 @@ from experiments.analysis import paper_reference
 from experiments.analysis.claims import CLAIMS, claims
 from experiments.analysis.outcomes import OUTCOME_COLUMNS, outcome_table
 from experiments.runner.files import write_atomic, write_json
-from experiments.runner.outputs import TRIALS_CSV, Output
-from experiments.studies.base import add_repetitions, localizer_name, unique
-from experiments.studies.sensitivity.axes import (
-    AXES,
-    CONTROLLERS,
-    GRID_AXES,
-    GRID_VALUES,
-    LOCALIZERS,
-    QUICK_GRID_VALUES,
-    Setting,
-    check_axis,
-    setting_key,
-    setting_trials,
-    study_settings,
-)
+from experiments.runner.outputs import TRIALS_CSV
+from experiments.studies.sensitivity import SENSITIVITY_CSV, SENSITIVITY_JSON, SENSITIVITY_MD
+from experiments.studies.sensitivity.axes import AXES, CONTROLLERS, GRID_AXES, LOCALIZERS, Setting, setting_key
 
 #: The (GR method, CL method) pairs the paper's claims are checked for; the paper's robot ran PID on
 #: raw estimates, so the first two are its system; the EKF pairs ask whether a filter closes the gap.
 PAIRINGS: tuple[tuple[str, str], ...] = (("gr/pid", "cl/pid"), ("gr_faithful/pid", "cl/pid"),
                                          ("gr/pid+ekf", "cl/pid+ekf"), ("gr_faithful/pid+ekf", "cl/pid+ekf"))
 METHODS = tuple(f"{loc}/{ctrl}" for loc in LOCALIZERS for ctrl in CONTROLLERS)
-SENSITIVITY_CSV, SENSITIVITY_MD, SENSITIVITY_JSON = "sensitivity.csv", "sensitivity.md", "sensitivity.json"
 TABLE_KEYS = ["setting", "method", "localizer", "controller"]
 
 
@@ -192,46 +178,3 @@ def report_section(doc, results: Path) -> None:
                 *(stats.format_number(None if pd.isna(v) else v, d) for v, d in
                   ((r.max_abs_x_mm, 1), (r.max_abs_y_mm, 2), (r.max_abs_yaw_deg, 2)))]
                for r in table.itertuples()])
-
-
-class SensitivityStudy:
-    name = "sensitivity"
-    summary = ("each sensor, geometry and timing assumption alone, then two jointly: where the paper's GR/CL "
-               "numbers hold")
-    outputs = (Output(SENSITIVITY_CSV, "success (Wilson 95 %) and stop errors per setting and method"),
-               Output(SENSITIVITY_MD, "that table and the paper's claims per setting, in Markdown"),
-               Output(SENSITIVITY_JSON, "settings, claims per setting, the paper region, wall times"),
-               Output("figures/*.png", "success and max |x| against each assumption, claims, grid"))
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        add_repetitions(parser)
-        parser.add_argument("--axis", action="append", default=[], metavar="NAME",
-                            help=f"run only this assumption (repeatable): {', '.join(AXES)}")
-        parser.add_argument("--localizer", action="append", default=[], type=localizer_name, metavar="NAME",
-                            help="an extra localizer (repeatable; any registered name); GR, the paper's GR and CL "
-                                 "always run")
-
-    def _settings(self, options: argparse.Namespace) -> tuple[list[str], bool, list[Setting]]:
-        chosen = [check_axis(a).name for a in options.axis] or list(AXES)
-        grid = all(a in chosen for a in GRID_AXES)
-        return chosen, grid, study_settings(chosen, quick=options.quick, grid=grid)
-
-    def trials(self, options: argparse.Namespace) -> list:
-        _, _, settings = self._settings(options)
-        return setting_trials(settings, options.reps, options.seed, options.quick,
-                              localizers=unique([*LOCALIZERS, *options.localizer]))
-
-    def config(self, options: argparse.Namespace) -> dict:
-        chosen, grid, _ = self._settings(options)
-        return {"reps": options.reps, "base_seed": options.seed, "quick": options.quick, "axes": chosen, "grid": grid,
-                "grid_values": {k: list(v) for k, v in (QUICK_GRID_VALUES if options.quick else GRID_VALUES).items()},
-                "localizers": unique([*LOCALIZERS, *options.localizer]), "controllers": list(CONTROLLERS)}
-
-    def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
-        return write_sensitivity(out, self._settings(options)[2], timing)
-
-    def headline(self, summary: dict) -> str:
-        return format_success_grid(pd.DataFrame(summary["table"]))
-
-    def report(self, doc, out: Path) -> None:
-        report_section(doc, out)

@@ -26,9 +26,8 @@ same for every method and profile (paired comparisons), whatever backend or work
 
 from __future__ import annotations
 
-import argparse
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +36,6 @@ import controllers
 import dock_env
 from dock_env.realism import PROFILES
 from experiments.runner.files import read_mapping_file
-from experiments.runner.outputs import Output
 from experiments.runner.spec import DEFAULT_START_DISTANCE, TrialSpec, name_key, trial_seed
 
 CONDITION = "sweep"
@@ -172,60 +170,3 @@ def load_grid(path: str | Path) -> Grid:
     path = Path(path)
     data = read_mapping_file(path, "grid")
     return grid_from_dict(data, name=path.stem)
-
-
-def envelope_section(doc, results: Path) -> None:
-    """The docking envelope (``envelope.json``, `experiments.studies.sweep.envelope`)."""
-    import json
-
-    from experiments.studies.sweep.envelope import envelope_table
-
-    summary = json.loads((results / "envelope.json").read_text())
-    doc.h(2, "Docking envelope")
-    doc.p(f"Per method (localizer/controller), pooled over scenarios {', '.join(summary['scenarios'])}: the "
-          f"region is the largest block of (y, yaw) cells that all dock >= {100 * summary['threshold']:.0f} %; "
-          "rates with Wilson 95 % intervals. The figures are in the section below.")
-    doc.table(*envelope_table(summary))
-
-
-class SweepStudy:
-    name = CONDITION
-    default_seed = None  # without --seed, the grid file's base_seed
-    summary = "a grid of start offsets, distances, scenarios and methods: the docking envelope"
-    outputs = (Output("envelope.json", "the docking envelope per method (rates, Wilson intervals, region)"),
-               Output("envelope.md", "the same table in Markdown"),
-               Output("figures/*.png", "success maps over y and yaw, success vs distance, error maps"))
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--grid", default=None, metavar="FILE",
-                            help="a grid file, .json or .yaml (keys: experiments.studies.sweep.grid; default: "
-                                 f"{DEFAULT_GRID.name}, 1,260 trials)")
-        parser.add_argument("--quick", action="store_true", help=f"the 12-trial grid {QUICK_GRID.name} (CI)")
-
-    def grid(self, options: argparse.Namespace) -> Grid:
-        if options.grid and options.quick:
-            raise ValueError(f"--grid and --quick exclude each other (--quick is the grid {QUICK_GRID.name})")
-        grid = load_grid(options.grid or (QUICK_GRID if options.quick else DEFAULT_GRID))
-        return grid if options.seed is None else replace(grid, base_seed=options.seed)
-
-    def trials(self, options: argparse.Namespace) -> list[TrialSpec]:
-        return self.grid(options).trials()
-
-    def config(self, options: argparse.Namespace) -> dict:
-        return self.grid(options).config()
-
-    def analyse(self, trials, out: Path, options: argparse.Namespace, timing: dict) -> dict:
-        from experiments.studies.sweep import envelope
-
-        return envelope.write_envelope(trials, out, self.grid(options), timing)
-
-    def headline(self, summary: dict) -> str:
-        from experiments.studies.sweep.envelope import envelope_markdown
-
-        return envelope_markdown(summary)
-
-    def report(self, doc, out: Path) -> None:
-        from experiments.reporting.report import protocol_sections
-
-        envelope_section(doc, out)
-        protocol_sections(doc, out)
