@@ -2,11 +2,15 @@
 measured in the same process (Gymnasium's CartPole-v1, and highway-env's parking-v0 when it is
 installed: ``pip install highway-env``), so numbers from a loaded machine stay comparable.
 The scan-observation cases run the default lidars (instantaneous scans) and the "paper" sensor
-profile (rotating units with per-beam timing and every sensor effect on, `dock_env.lidar_presets`)."""
+profile (rotating units with per-beam timing and every sensor effect on, `dock_env.lidar_presets`).
+The command line's start-up (`cli_startup`) is timed as whole processes, ``cartdock --help`` and an
+argument error beside ``python -c pass``, the interpreter's own start-up in the same run."""
 
 from __future__ import annotations
 
 import importlib.util
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -79,10 +83,33 @@ def bench_envs(n_steps: int = 2000, repeats: int = 5, scenario: str = "DC") -> d
     return results
 
 
+#: The command lines timed by `cli_startup`, each a whole ``python -c`` process (name -> code).
+STARTUP_CASES = {
+    "python -c pass (reference)": "pass",
+    "cartdock --help": "from experiments.cli import main; main(['--help'])",
+    "cartdock paper --help": "from experiments.cli import main; main(['paper', '--help'])",
+    "cartdock paper --reps x (an argument error)": "from experiments.cli import main; main(['paper', '--reps', 'x'])",
+}
+
+
+def cli_startup(repeats: int) -> dict:
+    """Wall seconds (median, min, max over ``repeats`` runs, interleaved) of each of
+    `STARTUP_CASES` as a fresh process, and each median's ratio to the reference's."""
+    times: dict[str, list[float]] = {name: [] for name in STARTUP_CASES}
+    for _ in range(repeats):
+        for name, code in STARTUP_CASES.items():
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code], capture_output=True, check=False)
+            times[name].append(time.perf_counter() - start)
+    reference = float(np.median(times["python -c pass (reference)"]))
+    return {name: {"median_s": float(np.median(t)), "min_s": min(t), "max_s": max(t),
+                   "ratio_to_reference": float(np.median(t)) / reference} for name, t in times.items()}
+
+
 def run_bench(out: str | Path, quick: bool = False) -> dict:
-    """Gather env and localizer benchmarks into ``out/bench.json``."""
+    """Gather env, localizer and start-up benchmarks into ``out/bench.json``."""
     n_steps, repeats = (300, 3) if quick else (2000, 5)
-    results = {"env_steps_per_s": bench_envs(n_steps, repeats)}
+    results = {"env_steps_per_s": bench_envs(n_steps, repeats), "cli_startup": cli_startup(3 if quick else 7)}
     if importlib.util.find_spec("localizers.bench") is not None:
         from localizers.bench import bench_localizers
 
@@ -100,6 +127,9 @@ def format_bench(results: dict) -> str:
         if name != "reference":
             ratio = value.get("ratio_to_parking_v0")
             lines.append(f"  {name:<44} {value['median']:>10.0f}" + (f"   x{ratio:.1f} parking-v0" if ratio else ""))
+    lines.append("command-line start-up, s (median of whole processes; x the interpreter's start-up):")
+    for name, value in results.get("cli_startup", {}).items():
+        lines.append(f"  {name:<44} {value['median_s']:>10.3f}   x{value['ratio_to_reference']:.1f}")
     if "localizer_ms_per_scan" in results:
         from localizers.bench import format_table
 

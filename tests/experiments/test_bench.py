@@ -17,9 +17,23 @@ def test_the_sweep_bench_table_shows_both_backends_and_the_estimate():
 
     specs = sample_trials(16)
     assert len(specs) == 16 and len({(s.localizer, s.controller) for s in specs}) > 1
-    result = {"trials": 16, "jobs": 2, "repeats": 2, "local_trials_per_s": 4.0, "ray_trials_per_s": 3.6,
-              "ray_over_local": 0.9, "ray_startup_s": 5.0, "cpu_s_per_trial": 0.5, "driver_save_s_per_trial": 0.004,
+    result = {"trials": 16, "jobs": 2, "repeats": 2, "local_trials_per_s": 4.0, "ray_trials_per_s": 3.2,
+              "ray_overhead": 0.25, "ray_startup_s": 5.0, "cpu_s_per_trial": 0.5, "driver_save_s_per_trial": 0.004,
               "cpus_per_node": 8,
               "estimated_trials_per_s_by_nodes": {str(n): 14.4 * n for n in NODE_COUNTS}}
     text = format_sweep_bench(result)
-    assert "local pool  4.00 trials/s" in text and "90 % of local" in text and "16 nodes" in text
+    assert "local pool  4.00 trials/s" in text and "+25 % wall time" in text and "16 nodes" in text
+
+
+def test_the_startup_bench_times_each_command_beside_the_interpreter(monkeypatch):
+    from experiments.tools import bench
+
+    monkeypatch.setattr(bench, "STARTUP_CASES", {"python -c pass (reference)": "pass",
+                                                 "cartdock --help": bench.STARTUP_CASES["cartdock --help"]})
+    result = bench.cli_startup(repeats=2)
+    assert set(result) == set(bench.STARTUP_CASES)
+    assert result["python -c pass (reference)"]["ratio_to_reference"] == 1.0
+    for value in result.values():
+        assert value["min_s"] <= value["median_s"] <= value["max_s"]
+    text = bench.format_bench({"env_steps_per_s": {}, "cli_startup": result})
+    assert "cartdock --help" in text and "x1.0" in text
