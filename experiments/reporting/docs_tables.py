@@ -254,6 +254,11 @@ def bench_table(folder: Path) -> list[str]:
             ref_text = f"{beside[name]} " + " / ".join(_num(ref[n]["median_ms"], 2) for n in sizes) if ref else ""
             rows.append([f"{name} ms per scan at {' / '.join(sizes)} points",
                          " / ".join(_num(per_size[n]["median_ms"], 2) for n in sizes), ref_text])
+    startup = s.get("cli_startup", {})
+    reference = startup.get("python -c pass (reference)")
+    for name, v in startup.items():
+        if v is not reference:
+            rows.append([f"{name}, s", _num(v["median_s"], 3), f"python -c pass {_num(reference['median_s'], 3)}"])
     return _table(["", "ours (median)", "reference, same run"], rows)
 
 
