@@ -164,7 +164,7 @@ class Bench:
         if args.sweep:
             from experiments.tools.sweep_bench import bench_sweep, format_sweep_bench
 
-            result = bench_sweep(n_trials=12 if args.quick else 32)
+            result = bench_sweep(n_trials=12) if args.quick else bench_sweep()
             write_json(Path(args.out) / "bench_sweep.json", manifest(quick=args.quick, sweep=result))
             print(format_sweep_bench(result))
             print(f"wrote {args.out}/bench_sweep.json")

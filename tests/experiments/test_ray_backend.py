@@ -1,8 +1,10 @@
-"""The ray backend: the same rows as the local pool, Ctrl-C and resuming, a two-node cluster, no Ray."""
+"""The ray backend: the same rows as the local pool, Ctrl-C and resuming, a two-node cluster, no Ray, a
+worker or the cluster lost mid-run."""
 
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -14,7 +16,7 @@ import pytest
 
 from experiments import cli
 from experiments.runner.backends import ray_tasks as ray_backend
-from experiments.runner.run import run_trials
+from experiments.runner.run import batches, run_trials
 from experiments.studies.sweep.grid import grid_from_dict
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,7 +44,7 @@ def test_without_ray_the_backend_is_a_one_line_error(tmp_path, monkeypatch, caps
 def test_batches_cover_every_trial_once():
     assert ray_backend.batch_size(1000, 2) == ray_backend.MAX_BATCH and ray_backend.batch_size(5, 2) == 1
     items = list(range(23))
-    assert [x for b in ray_backend.batches(items, 4) for x in b] == items
+    assert [x for b in batches(items, 4) for x in b] == items
 
 
 def test_local_and_ray_give_the_same_rows_whatever_the_workers(ray_instance, tmp_path, monkeypatch):
@@ -68,6 +70,83 @@ def test_a_failing_trial_on_ray_raises_and_leaves_no_partial_file(ray_instance, 
     with pytest.raises(Exception, match="missing"):
         run_trials(good + bad, tmp_path / "run", jobs=2, progress=False, backend="ray")
     assert not list((tmp_path / "run").rglob("*.tmp"))
+
+
+def test_a_worker_killed_mid_run_costs_a_retry_not_a_trial(ray_instance, tmp_path, monkeypatch):
+    """The worker running the fifth trial dies (SIGKILL) the first time: Ray runs that task again on
+    another worker, and every trial is saved with the local pool's row."""
+    specs = _small_specs()
+    marker, victim, run_batch = tmp_path / "killed", specs[4].trial_id, ray_backend.run_batch
+
+    def run_batch_dying_once(batch):  # pickled by value: the workers never import this module
+        if victim in {spec.trial_id for spec in batch} and not marker.exists():
+            marker.touch()
+            os.kill(os.getpid(), signal.SIGKILL)
+        return run_batch(batch)
+
+    monkeypatch.setattr(ray_backend, "run_batch", run_batch_dying_once)
+    monkeypatch.setattr(ray_backend, "MAX_BATCH", 1)  # eight tasks, four in flight: the kill is mid-run
+    run_trials(specs, tmp_path / "ray", jobs=2, progress=False, backend="ray")
+    assert marker.exists()
+    run_trials(specs, tmp_path / "local", jobs=1, progress=False)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "ray"), _rows(tmp_path / "local"))
+
+
+def test_an_address_where_no_cluster_answers_is_one_line_at_once(tmp_path):
+    pytest.importorskip("ray")
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        address = f"127.0.0.1:{probe.getsockname()[1]}"
+    proc = subprocess.run([sys.executable, "-m", "experiments.cli", "sweep", "--quick", "--out", str(tmp_path / "x"),
+                           "--no-progress", "--backend", "ray", "--address", address],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)  # a process with no Ray running
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip().splitlines()[-1]
+    assert err.startswith(f"cartdock: error: no Ray cluster answers at {address}") and "Traceback" not in proc.stderr
+    assert not list((tmp_path / "x").glob("trials/*.json"))
+
+
+def _children(pid: int) -> list[int]:
+    return [int(c) for task in Path(f"/proc/{pid}/task").iterdir() for c in (task / "children").read_text().split()]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="finds the raylet through /proc")
+def test_a_ray_sweep_whose_instance_dies_ends_with_one_line_and_keeps_its_trials(tmp_path):
+    """The local instance's raylet is killed (as ``ray stop`` would) after a few trials: the sweep
+    ends with one message and exit status 1, every saved trial complete, and the same command resumes."""
+    pytest.importorskip("ray")
+    grid = tmp_path / "grid.json"
+    grid.write_text(json.dumps(GRID))  # 16 trials
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_sweep_cmd(out, grid), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list((out / "trials").glob("*.json"))) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        raylets = [pid for pid in _children(proc.pid) if b"raylet" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+        assert raylets
+        for pid in raylets:
+            os.kill(pid, signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 1, stderr
+    assert "Traceback" not in stderr
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith("cartdock: error: the Ray cluster lost a batch of trials") and "re-run" in last
+    files = list((out / "trials").glob("*.json"))
+    assert 2 <= len(files) < 16 and not list(out.rglob("*.tmp"))
+    for path in files:
+        assert json.loads(path.read_text())["row"]["trial_id"] == path.stem
+    assert json.loads((out / "manifest.json").read_text())["runs"][-1]["status"] == "failed"
+    done = subprocess.run(_sweep_cmd(out, grid), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"ran {16 - len(files)} of 16 trials" in done.stdout
 
 
 def _sweep_cmd(out: Path, grid: Path, *extra: str) -> list[str]:

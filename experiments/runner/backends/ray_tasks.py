@@ -21,15 +21,17 @@ source would be uploaded with it.
 
 Faults: a task whose worker process dies (killed, out of memory) is retried by Ray, up to
 :data:`TASK_RETRIES` times, on any worker, so a lost worker or node costs its batch, not the run.
-When the cluster itself goes away (its head node, or the local instance), the run ends with
-`BackendLostError`: one message, every record already back saved.
+When the cluster itself goes away (its head node, the local instance's raylet, a ``ray stop`` on
+the machine), the run ends with `BackendLostError`: one message, every record already back saved.
+An address where nothing answers is refused at once (ValueError), not retried.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Sequence
+import socket
+from collections.abc import Iterator
 
 from experiments.runner.backends.base import BackendLostError
 
@@ -47,16 +49,35 @@ def import_ray():
     return ray
 
 
+def check_reachable(address: str, timeout: float = 5.0) -> None:
+    """ValueError unless something answers at a ``HOST:PORT`` address (a cluster's head, its GCS
+    port): Ray itself retries an unreachable address for minutes. Other forms ("auto",
+    "ray://...") are left to Ray."""
+    host, sep, port = address.rpartition(":")
+    if not sep or "/" in address or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as error:
+        raise ValueError(f"no Ray cluster answers at {address} ({error.strerror or error}): start one with "
+                         "`ray start --head`, or check --address") from None
+
+
 @contextlib.contextmanager
 def ray_session(address: str | None, num_cpus: int) -> Iterator:
     """Ray, connected: to ``address``, to the instance already running in this process, or to a new
-    local instance of ``num_cpus`` CPUs (shut down on leaving)."""
+    local instance of ``num_cpus`` CPUs (shut down on leaving). ValueError for an address where no
+    cluster answers."""
     ray = import_ray()
     if ray.is_initialized():
         yield ray
         return
     if address:
-        ray.init(address=address, log_to_driver=False)
+        check_reachable(address)
+        try:
+            ray.init(address=address, log_to_driver=False)
+        except ConnectionError as error:  # e.g. "auto" with no cluster on this machine
+            raise ValueError(f"no Ray cluster at {address}: {error}") from None
     else:
         # "local": a new instance of this process's own, never one found on the machine (another
         # study's, a test worker's, a `ray start` without --address given): that needs --address
@@ -72,10 +93,6 @@ def batch_size(n_trials: int, workers: int) -> int:
     """ceil(n / (4 workers)), within [1, MAX_BATCH]: about four batches per worker, so the last
     batches to finish are short and the workers end together."""
     return max(1, min(MAX_BATCH, math.ceil(n_trials / (4 * max(1, workers)))))
-
-
-def batches(items: Sequence, size: int) -> list[list]:
-    return [list(items[i:i + size]) for i in range(0, len(items), size)]
 
 
 TASK_RETRIES = 3  # Ray retries a task whose worker died this many times (not a task that raised)
@@ -111,18 +128,29 @@ class RayTasks:
         return self._task.remote(list(batch))
 
     def wait(self, handles, timeout: float) -> list:
-        done, _ = self._ray.wait(list(handles), num_returns=1, timeout=timeout)
+        with self._lost():
+            done, _ = self._ray.wait(list(handles), num_returns=1, timeout=timeout)
         return done
 
     def result(self, handle) -> list[dict]:
+        with self._lost():
+            return self._ray.get(handle)
+
+    @contextlib.contextmanager
+    def _lost(self) -> Iterator[None]:
+        """A trial's own exception (a ``RayTaskError``, also an instance of what the trial raised)
+        passes; any other Ray error means the cluster could not give the batch back, after Ray's
+        retries of a lost worker: `BackendLostError`, naming it."""
         from ray import exceptions
 
         try:
-            return self._ray.get(handle)
-        except (exceptions.WorkerCrashedError, exceptions.NodeDiedError, exceptions.RaySystemError,
-                exceptions.ObjectLostError) as error:  # what is left after Ray's own retries
-            raise BackendLostError(f"the Ray cluster lost a batch of trials after {TASK_RETRIES} retries "
-                                   f"({type(error).__name__})") from None
+            yield
+        except exceptions.RayTaskError:
+            raise
+        except exceptions.RayError as error:
+            reason = next(iter(str(error).strip().splitlines()), "")  # its first line
+            raise BackendLostError(f"the Ray cluster lost a batch of trials ({type(error).__name__}"
+                                   f"{': ' + reason if reason else ''})") from None
 
     def cancel(self, handles) -> None:
         for ref in handles:
