@@ -20,6 +20,7 @@ from typing import Any
 
 from controllers.belief import RAW
 from controllers.filters import FILTERS
+from controllers.graceful import make_graceful
 from controllers.pid import PIDDockingController, PIDParams
 from dock_env.factories import Registry
 from dock_env.validation import build
@@ -76,7 +77,8 @@ def _learned(algo: str) -> ControllerFactory:
     return build
 
 
-CONTROLLERS = Registry("controller", {"pid": _pid, "ppo": _learned("ppo"), "sac": _learned("sac")},
+CONTROLLERS = Registry("controller", {"pid": _pid, "ppo": _learned("ppo"), "sac": _learned("sac"),
+                                      "graceful": make_graceful},
                        given=("filter",))
 names = CONTROLLERS.names
 
