@@ -57,6 +57,7 @@ BUILT_IN = {
     "learned": _Lazy("experiments.studies.learned.command:LearnedStudy",
                      "learned policies (estimate or scan) vs PID (raw, EKF) on the paper, hard, worn and "
                      "robustness sets"),
+    "certify": _Lazy("experiments.studies.certify:CertifyStudy", "ASTM F3499-21 success-run test: n docks in a row"),
 }
 
 _table: Any = None  # the Registry, made on first use: `catalog` reads no module of dock_env
