@@ -18,9 +18,11 @@ from dock_env.lidar import LidarArray
 from dock_env.scenarios import build_scene
 from dock_env.scene import outline_segments
 
-# the paper scenes' rollouts, computed at main 1d63777 (`random` left out since its clutter is redrawn
-# to keep the approach corridor clear, dock_env.scenarios)
-ROLLOUT_DIGEST = "76337c57247a6f3b97faf28387af8e1cfa1546dd7edcc1f39849b5660ef20127"
+# the paper scenes' rollouts of main 1d63777 (`random` left out since its clutter is redrawn to keep the
+# approach corridor clear, dock_env.scenarios), points to the micrometre: the same digest under the AVX2
+# and the AVX-512 OpenBLAS kernels (OPENBLAS_CORETYPE Haswell, SkylakeX); the code of this digest gives
+# 1d63777's exact one (76337c57...) under the AVX-512 kernels
+ROLLOUT_DIGEST = "dc089da871b73fcd32267e3791277fbbc515b50d1797e2c317a20af5a558c859"
 
 
 def _cross2(a, b):
@@ -101,7 +103,9 @@ def test_default_scans_equal_the_reference_bit_for_bit(scenario):
 
 
 def _rollout_digest() -> str:
-    """sha256 of the scan observations and points of seeded random rollouts in every paper scenario."""
+    """sha256 of the scan observations, beam indices and points (to the micrometre: the BLAS kernel
+    numpy picks for the machine moves a point by ~1e-15 m) of seeded random rollouts in every paper
+    scenario."""
     digest = hashlib.sha256()
     for scenario in ("SC", "SW", "DC", "TW"):
         env = gym.make("CartDock-v0", scenario=scenario, observation="scan", localizer=None)
@@ -113,7 +117,7 @@ def _rollout_digest() -> str:
             action[0] = abs(action[0])
             obs, _, terminated, truncated, _ = env.step(action.astype(np.float32))
             digest.update(obs.tobytes())
-            digest.update(env.unwrapped.scan.points.tobytes())
+            digest.update(np.round(env.unwrapped.scan.points, 6).tobytes())
             digest.update(env.unwrapped.scan.beam_index.tobytes())
             if terminated or truncated:
                 obs, _ = env.reset(seed=4)
