@@ -58,6 +58,7 @@ nav:
       - Sweep and envelope: studies/sweep.md
       - Robustness: studies/robustness.md
       - Learned: studies/learned.md
+      - Certification: studies/certify.md
   - Training: training.md
   - ROS bags: ros.md
   - Ray: ray.md
