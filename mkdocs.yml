@@ -50,6 +50,7 @@ nav:
   - The environment: environment.md
   - Localizers: localizers.md
   - Belief filters: filters.md
+  - Graceful controller: graceful.md
   - Studies:
       - Paper: studies/paper.md
       - Filters: studies/filters.md
