@@ -110,3 +110,9 @@ def test_a_plugin_label_gives_a_trial_id_that_is_a_file_name_everywhere():
     spec = TrialSpec("paper", "SC", "mypkg.loc:Mine", "pid", 0, 0.05, math.radians(10), 1, 7)
     assert spec.trial_id == "paper-SC-mypkg.loc..Mine-pid-s0-r1"
     assert TrialSpec("paper", "SC", "gr", "pid", 0, 0.05, 0.17, 1, 7).trial_id == "paper-SC-gr-pid-s0-r1"
+
+
+def test_the_learned_studys_algorithm_is_checked_when_its_trials_are_built():
+    options = studies.options_for(studies.get("learned"), algo="dqn")
+    with pytest.raises(ValueError, match="unknown --algo 'dqn'; valid: ppo, sac"):
+        studies.get("learned").trials(options)

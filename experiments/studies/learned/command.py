@@ -32,7 +32,9 @@ class LearnedStudy:
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         add_repetitions(parser)
-        parser.add_argument("--algo", default="ppo", choices=("ppo", "sac"), help="the learned policy's algorithm")
+        parser.add_argument("--algo", default="ppo", metavar="ALGO",
+                            help="the learned policy's algorithm, one of controllers.policy_io.ALGOS (checked when "
+                                 "the trials are built)")
         parser.add_argument("--policy", action="append", default=[], metavar="[LABEL=]PATH",
                             help="a saved model zip, estimate or scan observation, or 'shipped' (repeatable; "
                                  "default: the shipped policy)")
