@@ -50,8 +50,11 @@ class LearnedStudy:
         """The policy entries and the loaded policies by controller label (loaded once: fail now on an
         unknown algo or a missing file)."""
         import controllers
+        from controllers.policy_io import ALGOS
         from experiments.studies.learned.study import parse_policies
 
+        if options.algo not in ALGOS:
+            raise ValueError(f"unknown --algo {options.algo!r}; valid: {', '.join(ALGOS)}")
         key = (options.algo, tuple(options.policy))
         if key not in self._loaded:
             entries = parse_policies(options.policy)
