@@ -212,3 +212,13 @@ def test_the_report_shows_our_numbers_in_the_ours_column(tmp_path):
         assert paper_only not in ours_column
     for ours, theirs in (("+-4.00 mm", "+-5.06 mm"), ("12.5 ms", "155.0 ms")):
         assert f"<td>{ours}</td><td>{theirs}</td>" in html.replace("<td class=\"num\">", "<td>")
+
+
+def test_the_wilson_interval_always_holds_the_observed_rate():
+    """In exact arithmetic low <= k/n <= high; rounding must not put a bound a last bit past the
+    rate (an all-success cell drew a negative error bar)."""
+    for n in range(1, 200):
+        k = np.arange(n + 1)
+        low, high = stats.wilson_interval(k, np.full(n + 1, n))
+        assert np.all(low <= k / n) and np.all(high >= k / n), n
+        assert np.all(low >= 0.0) and np.all(high <= 1.0), n

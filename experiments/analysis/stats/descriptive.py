@@ -64,11 +64,15 @@ def wilson_interval(successes: Any, n: Any, level: float = CI_LEVEL) -> tuple[An
     """(low, high), the Wilson score interval at confidence ``level`` = 1 - alpha (z the 1 - alpha/2
     normal quantile; formula in the module docstring) of the binomial proportions ``successes / n``,
     as fractions: floats for scalar counts, arrays of their broadcast shape for arrays of counts.
+    The interval always holds the observed rate k / n (it does in exact arithmetic; the bounds are
+    clipped to it where rounding puts them a last bit past it, e.g. high = 1 - 1e-16 at k = n).
     Raises ValueError unless n > 0 and 0 <= successes <= n everywhere."""
     k, m = np.asarray(successes), np.asarray(n)
     if np.any(m <= 0) or np.any(k < 0) or np.any(k > m):
         raise ValueError(f"successes must be in [0, n] with n > 0; got successes={successes}, n={n}")
     low, high = proportion_confint(k, m, alpha=1.0 - level, method=CI_METHOD)
+    rate = k / m
+    low, high = np.minimum(low, rate), np.maximum(high, rate)
     if k.ndim == 0 and m.ndim == 0:
         return float(low), float(high)
     return np.asarray(low, dtype=float), np.asarray(high, dtype=float)
