@@ -181,3 +181,39 @@ class BatchedController:
 
     def _act(self, slots: list, batch: np.ndarray, deterministic: bool) -> np.ndarray:
         raise NotImplementedError
+
+
+class BeliefController(BatchedController):
+    """A controller that acts, per env, on that env's belief stage of C in R
+    (`controllers.belief.BeliefStage`: raw estimates held by odometry through dropouts, or EKF/UKF)
+    and goes through phases from "approach" to "stop": what PID and the graceful controller share.
+
+    Subclasses set ``episode`` (the class of one env's state, made around its belief stage, with a
+    ``phase``) and implement ``_act_one(episode, observation) -> (2,) action``; their ``params``
+    carry ``estimate_timeout`` (s without an estimate before the belief counts as lost).
+    """
+
+    episode: type
+
+    def __init__(self, params: Any, filter: str | None = None, **filter_params):
+        super().__init__()
+        self.params = params
+        self.filter_name = filter
+        self._filter_params = filter_params
+        self._new_slot()  # validate the filter and its parameters now, not at the first step
+
+    def _new_slot(self) -> Any:
+        from controllers.belief import BeliefStage
+
+        return self.episode(BeliefStage(self.filter_name, self.params.estimate_timeout, **self._filter_params))
+
+    @property
+    def phase(self) -> str:
+        return self._slots[0].phase if self._slots else "approach"
+
+    def _act(self, slots: list, batch: np.ndarray, deterministic: bool) -> np.ndarray:
+        return np.stack([self._act_one(ep, row) for ep, row in zip(slots, batch, strict=True)])
+
+    def _act_one(self, episode: Any, observation: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers import belief
-from controllers.base import BatchedController
+from controllers.base import BeliefController
 from dock_env.geometry import Pose2D, compose, inverse
 from dock_env.validation import bounded, require, validate
 
@@ -87,7 +87,7 @@ class _Episode:
         self.phase = "approach"
 
 
-class PIDDockingController(BatchedController):
+class PIDDockingController(BeliefController):
     """PID pure-pursuit docking with SB3's ``predict`` shape (`controllers.base`).
 
     ``filter``: None (raw estimates, held by odometry through dropouts), "ekf" or "ukf": the belief
@@ -96,22 +96,10 @@ class PIDDockingController(BatchedController):
     that env's.
     """
 
+    episode = _Episode
+
     def __init__(self, params: PIDParams | None = None, filter: str | None = None, **filter_params):
-        super().__init__()
-        self.params = params or PIDParams()
-        self.filter_name = filter
-        self._filter_params = filter_params
-        self._new_slot()  # validate the filter and its parameters now, not at the first step
-
-    def _new_slot(self) -> _Episode:
-        return _Episode(belief.BeliefStage(self.filter_name, self.params.estimate_timeout, **self._filter_params))
-
-    @property
-    def phase(self) -> str:
-        return self._slots[0].phase if self._slots else "approach"
-
-    def _act(self, slots: list, batch: np.ndarray, deterministic: bool) -> np.ndarray:
-        return np.stack([self._act_one(ep, row) for ep, row in zip(slots, batch, strict=True)])
+        super().__init__(params or PIDParams(), filter, **filter_params)
 
     def _act_one(self, ep: _Episode, obs: np.ndarray) -> np.ndarray:
         p, env = self.params, self.bound
