@@ -119,11 +119,17 @@ def test_every_cartdock_line_of_the_docs_is_a_valid_command(page, command, monke
     options exist and take the values given (a renamed option cannot rot an example)."""
     import shlex
 
+    from dock_env.localization import LOCALIZERS
     from experiments import cli
 
     argv = shlex.split(command)
     monkeypatch.syspath_prepend(str(ROOT / "docs" / "examples"))  # the plugin example's module
+    before = set(LOCALIZERS.names())
     try:
         cli.build_parser(cli._chosen(argv)).parse_args(argv)
     except SystemExit as stop:
         assert stop.code == 0, f"{page}: cartdock {command}"  # 0: --help
+    finally:  # a plugin label parsed here registers itself: leave the table as it was for other tests
+        for name in set(LOCALIZERS.names()) - before:
+            LOCALIZERS.unregister(name)
+        sys.modules.pop("my_localizer", None)
