@@ -26,7 +26,7 @@ from dock_env.geometry import Pose2D
 ESTIMATE_FIELDS = ("est_valid", "cart_x", "cart_y", "cart_cos_yaw", "cart_sin_yaw", "odom_v", "odom_omega", "est_age")
 
 
-def checked_observation(value, space: spaces.Box, name: str = "observation",
+def checked_observation(value, space: spaces.Box[np.floating], name: str = "observation",
                         fields: tuple[str, ...] = ()) -> tuple[np.ndarray, bool]:
     """``value`` as a float64 batch of shape (n, *space.shape), n >= 1, and whether it was a single
     observation (then n = 1); ValueError naming the first thing that makes it no member of the
@@ -163,7 +163,9 @@ class BatchedController:
                 raise ValueError(f"observation is a dict without the key 'observation' (goal mode's estimate "
                                  f"vector); its keys: {sorted(map(str, observation))}")
             observation = observation["observation"]
-        return checked_observation(observation, self.observation_space, fields=self.observation_fields)
+        space = self.observation_space
+        assert isinstance(space, spaces.Box)  # bind set it: a Box for every controller that reads it here
+        return checked_observation(observation, space, fields=self.observation_fields)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         batch, single = self.observation_batch(observation)

@@ -51,11 +51,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from controllers import belief
 from controllers.base import BeliefController
+from dock_env.factories import ParamsFactory
 from dock_env.geometry import wrap_angle
 from dock_env.validation import bounded, build, require, validate
 
@@ -173,4 +175,4 @@ def make_graceful(filter: str | None = None, filter_params: dict | None = None,
     return GracefulDockingController(graceful, filter=filter, **(filter_params or {}))
 
 
-make_graceful.params_type = GracefulParams  # the keys of parse_params
+cast(ParamsFactory, make_graceful).params_type = GracefulParams  # the keys of parse_params

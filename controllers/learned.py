@@ -303,6 +303,7 @@ class LearnedController(BatchedController):
         return actions
 
     def _policy_input(self, slots: list, batch: np.ndarray):
+        x: np.ndarray | dict[str, np.ndarray]
         if self.observation_mode == "scan":
             x = batch.astype(np.float32)
         else:

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from controllers.belief import RAW
 from controllers.filters import FILTERS
 from controllers.graceful import make_graceful
 from controllers.pid import PIDDockingController, PIDParams
-from dock_env.factories import Registry
+from dock_env.factories import ParamsFactory, Registry
 from dock_env.validation import build
 
 ControllerFactory = Callable[..., Any]
@@ -40,7 +40,7 @@ def _pid(filter: str | None = None, filter_params: dict | None = None, path=None
     return PIDDockingController(pid, filter=filter, **(filter_params or {}))
 
 
-_pid.params_type = PIDParams  # the keys of parse_params
+cast(ParamsFactory, _pid).params_type = PIDParams  # the keys of parse_params
 
 
 def residual_base(path) -> dict:

@@ -93,8 +93,13 @@ class ScanPolicyController(BatchedController):
             keys = sorted(observation) if isinstance(observation, dict) else type(observation).__name__
             raise ValueError(f"observation must be a ScanObservation Dict with keys {list(SCAN_OBSERVATION_KEYS)}, "
                              f"got {keys} (wrap the env with controller.wrap_env(env); run_trial does)")
-        checked = {key: checked_observation(observation[key], self.observation_space[key], f"observation[{key!r}]")
-                   for key in SCAN_OBSERVATION_KEYS}
+        space = self.observation_space
+        assert isinstance(space, spaces.Dict)  # set by bind (`_observation_space`)
+        checked: dict[str, tuple[np.ndarray, bool]] = {}
+        for key in SCAN_OBSERVATION_KEYS:
+            box = space[key]
+            assert isinstance(box, spaces.Box)  # every key of a ScanObservation is a Box
+            checked[key] = checked_observation(observation[key], box, f"observation[{key!r}]")
         ranges, single = checked["ranges"]
         for key, (batch, one) in checked.items():
             if one != single or len(batch) != len(ranges):

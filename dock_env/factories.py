@@ -28,9 +28,9 @@ import dataclasses
 import inspect
 import types
 import typing
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from importlib import import_module
-from typing import Any
+from typing import Any, Protocol
 
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 
@@ -75,7 +75,7 @@ class Registry:
     ValueError listing the valid ones. ``on_lookup`` (if given) runs before every lookup, e.g. to load
     plugins. ``given``: the keywords the table's callers pass to a factory themselves, never as text."""
 
-    def __init__(self, kind: str, entries: dict[str, Callable[..., Any]] | None = None,
+    def __init__(self, kind: str, entries: Mapping[str, Callable[..., Any]] | None = None,
                  on_lookup: Callable[[], None] | None = None, given: tuple[str, ...] = ()):
         self.kind = kind
         self.given = tuple(given)
@@ -194,6 +194,15 @@ def parse_params(factory: Callable[..., Any], items: Iterable[str], *, owner: st
         except TypeError as error:  # a field the dataclass does not take as a keyword (init=False)
             raise ValueError(f"{owner} parameter(s) {', '.join(values)}: {error}") from None
     return flat
+
+
+class ParamsFactory(Protocol):
+    """A factory taking ``**params`` whose keys are the fields of the dataclass ``params_type``
+    (`param_keys` offers them); a table's own factory sets the attribute after its ``def``."""
+
+    params_type: type
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any: ...
 
 
 def param_keys(factory: Callable[..., Any], given: Iterable[str] = ()) -> dict[str, tuple[Any, str | None]]:

@@ -28,6 +28,9 @@ point of the distribution, so the env finds these names without importing this p
 
 from __future__ import annotations
 
+from typing import cast
+
+from dock_env.factories import ParamsFactory
 from dock_env.localization import localizer_names, make_localizer, parse_localizer_params, register_localizer
 from dock_env.specs import CartSpec, LidarSpec
 from dock_env.validation import build
@@ -51,7 +54,8 @@ def _factory(cls, params_cls, name: str, derive=None, **defaults):
 
     settings = ", ".join(f"{k}={v!r}" for k, v in defaults.items())
     make_one.__doc__ = f"{cls.__name__} with {params_cls.__name__}({settings})"
-    make_one.params_type = make_for_lidar.params_type = params_cls  # the keys of parse_params
+    for factory in (make_one, make_for_lidar):  # the keys of parse_params
+        cast(ParamsFactory, factory).params_type = params_cls
     if derive is None:
         return make_one
     make_for_lidar.__doc__ = f"{make_one.__doc__}; lidar=LidarSpec sets {derive.__name__}(lidar) first"

@@ -140,7 +140,7 @@ def run_trials(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, progr
 
 def run_recorded(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, *, name: str, config: dict,
                  progress: bool = True, backend: str = "local", address: str | None = None,
-                 prepare: Callable[[], None] | None = None) -> tuple[pd.DataFrame, dict]:
+                 prepare: Callable[[], object] | None = None) -> tuple[pd.DataFrame, dict]:
     """Run ``specs`` into ``out`` (resuming what is saved there), keeping ``out/manifest.json``;
     return the trials table and this study's timing.
 

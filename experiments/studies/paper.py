@@ -8,8 +8,9 @@ statistics (sec. V-B), figures (Figs. 10-13) and report.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypedDict
 
 from experiments.studies.base import PART_OUTPUTS, add_repetitions, controller_label, localizer_name, unique
 
@@ -17,6 +18,16 @@ if TYPE_CHECKING:  # the heavy modules are imported where used: `cartdock paper 
     import pandas as pd
 
     from experiments.runner.spec import TrialSpec
+
+
+class _Common(TypedDict):
+    """The `build_trials` keywords every method group of `paper_trials` shares."""
+
+    controllers_: Sequence[str]
+    scenarios: Sequence[str]
+    reps: int
+    base_seed: int
+    starts: int | None
 
 
 def paper_trials(reps: int = 3, localizers=(), controllers=(), base_seed: int = 0, quick: bool = False,
@@ -38,8 +49,8 @@ def paper_trials(reps: int = 3, localizers=(), controllers=(), base_seed: int = 
         raise ValueError("--localizer-param goes to the localizers given with --localizer; none given")
     for name in localizers if params else ():
         parse_localizer_params(name, params.split(";"))  # an unknown key or a bad value: ValueError naming it
-    common = {"controllers_": unique(["pid", *controllers]), "scenarios": PAPER_SCENARIOS,
-              "reps": 2 if quick else reps, "base_seed": base_seed, "starts": 1 if quick else None}
+    common: _Common = {"controllers_": unique(["pid", *controllers]), "scenarios": PAPER_SCENARIOS,
+                       "reps": 2 if quick else reps, "base_seed": base_seed, "starts": 1 if quick else None}
     if not params:
         return build_trials(localizers=unique(["gr", "cl", *localizers]), **common)
     return build_trials(localizers=["gr", "cl"], **common) + [

@@ -198,9 +198,9 @@ def _named_folder(text: str) -> tuple[str, Path]:
 
     from experiments.runner.outputs import MANIFEST_JSON
 
-    name, sep, folder = text.partition("=")
+    name, sep, named = text.partition("=")
     if sep:
-        return name, Path(folder)
+        return name, Path(named)
     folder = Path(text)
     if (folder / MANIFEST_JSON).is_file():
         return json.loads((folder / MANIFEST_JSON).read_text())["study"], folder

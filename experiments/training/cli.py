@@ -92,7 +92,9 @@ def _tuple_parser(kind):
 def _observation_help(env_id: str) -> str:
     """The --obs help, with the length of ``env_id``'s estimate observation read from the env."""
     env = gym.make(env_id, observation="estimate", localizer=None)
-    size = env.observation_space.shape[0]
+    shape = env.observation_space.shape
+    assert shape is not None  # the estimate observation is a Box
+    size = shape[0]
     env.close()
     return f"env observation mode: estimate ({size} floats in {env_id}), scan (lidar ranges) or goal (Dict, for HER)"
 

@@ -295,7 +295,8 @@ class GRLocalizer:
         seeds, debug = self._seeds(pts, prior)
         passed = np.flatnonzero(min_along_d2(seeds.poses, prior) <= self.gate)
         heads = merge(seeds.poses[passed], self.params.band)
-        made = [self._candidate(pts, seeds, passed[k], int(np.count_nonzero(heads == k))) for k in np.unique(heads)]
+        made = [self._candidate(pts, seeds, int(passed[k]), int(np.count_nonzero(heads == k)))
+                for k in np.unique(heads)]
         found = [c for c in made if c is not None]
         inliers = template_inliers(pts, [c.pose for c in found], self.cart, self.params.band)
         scored = [dataclasses.replace(c, inliers=int(n), d2=prior.mahalanobis2(c.pose))

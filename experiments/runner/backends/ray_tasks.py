@@ -32,6 +32,7 @@ import contextlib
 import math
 import socket
 from collections.abc import Iterator
+from types import ModuleType
 
 from experiments.runner.backends.base import BackendLostError
 
@@ -112,7 +113,7 @@ class RayTasks:
     def __init__(self, address: str | None = None) -> None:
         self.address = address
         self._session: contextlib.ExitStack | None = None
-        self._ray = None
+        self._ray: ModuleType | None = None  # the ray module, connected, from start()
         self._task = None
 
     def start(self, jobs: int) -> int:
@@ -128,11 +129,13 @@ class RayTasks:
         return self._task.remote(list(batch))
 
     def wait(self, handles, timeout: float) -> list:
+        assert self._ray is not None  # start() came first
         with self._lost():
             done, _ = self._ray.wait(list(handles), num_returns=1, timeout=timeout)
         return done
 
     def result(self, handle) -> list[dict]:
+        assert self._ray is not None  # start() came first
         with self._lost():
             return self._ray.get(handle)
 
@@ -155,6 +158,7 @@ class RayTasks:
     def cancel(self, handles) -> None:
         for ref in handles:
             with contextlib.suppress(Exception):  # the cluster may be gone already
+                assert self._ray is not None  # start() came first
                 self._ray.cancel(ref, force=True)
 
     def close(self) -> None:
