@@ -116,16 +116,8 @@ def test_a_ray_sweep_whose_instance_dies_ends_with_one_line_and_keeps_its_trials
     """The local instance's raylet is killed (as ``ray stop`` would) after a few trials: the sweep
     ends with one message and exit status 1, every saved trial complete, and the same command resumes."""
     pytest.importorskip("ray")
-    grid = tmp_path / "grid.json"
-    grid.write_text(json.dumps(GRID))  # 16 trials
-    out = tmp_path / "run"
-    proc = subprocess.Popen(_sweep_cmd(out, grid), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    out, grid, proc = _sweep_until(tmp_path, saved=2)
     try:
-        deadline = time.monotonic() + 120
-        while len(list((out / "trials").glob("*.json"))) < 2:
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-            time.sleep(0.05)
         raylets = [pid for pid in _children(proc.pid) if b"raylet" in Path(f"/proc/{pid}/cmdline").read_bytes()]
         assert raylets
         for pid in raylets:
@@ -154,18 +146,28 @@ def _sweep_cmd(out: Path, grid: Path, *extra: str) -> list[str]:
             "--no-progress", "--backend", "ray", *extra]
 
 
-def test_a_ray_sweep_stopped_by_ctrl_c_resumes_without_rerunning(tmp_path):
-    pytest.importorskip("ray")
+def _sweep_until(tmp_path: Path, saved: int) -> tuple[Path, Path, subprocess.Popen]:
+    """A Ray sweep of `GRID` (16 trials) started in its own session, returned once ``saved`` trials
+    are saved: (its folder, its grid file, the process)."""
     grid = tmp_path / "grid.json"
-    grid.write_text(json.dumps(GRID))  # 16 trials
+    grid.write_text(json.dumps(GRID))
     out = tmp_path / "run"
     proc = subprocess.Popen(_sweep_cmd(out, grid), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(list((out / "trials").glob("*.json"))) < saved:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            raise AssertionError(f"the sweep saved fewer than {saved} trials: {proc.communicate()}")
+        time.sleep(0.05)
+    return out, grid, proc
+
+
+def test_a_ray_sweep_stopped_by_ctrl_c_resumes_without_rerunning(tmp_path):
+    pytest.importorskip("ray")
+    out, grid, proc = _sweep_until(tmp_path, saved=4)
     try:
-        deadline = time.monotonic() + 120
-        while len(list((out / "trials").glob("*.json"))) < 4:
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-            time.sleep(0.05)
         os.killpg(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
