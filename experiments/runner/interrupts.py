@@ -12,19 +12,19 @@ from typing import Any
 class SigintGuard:
     """Turn SIGINT into a request the runner acts on at a safe point.
 
-    While active (in the main thread), SIGINT sets ``requested``. With ``immediate`` it also raises
-    KeyboardInterrupt at once, except inside ``deferred()`` (saving a trial), where it is raised on
-    leaving. Elsewhere (another thread) signals keep their handlers and only KeyboardInterrupt counts.
+    While active (in the main thread), SIGINT only sets ``requested``; the runner stops once the
+    trial at hand is saved (leaving ``deferred()`` raises KeyboardInterrupt then). It is never raised
+    inside a trial: a KeyboardInterrupt raised while a compiled kernel hands back its result (numba
+    boxing a NamedTuple runs Python code) can crash the interpreter. Elsewhere (another thread)
+    signals keep their handlers and only KeyboardInterrupt counts.
     """
 
-    def __init__(self, immediate: bool):
-        self.immediate, self.requested, self._deferring = immediate, False, False
+    def __init__(self) -> None:
+        self.requested = False
         self._previous: Any = None  # the SIGINT handler to restore
 
     def _handle(self, signum, frame) -> None:
         self.requested = True
-        if self.immediate and not self._deferring:
-            raise KeyboardInterrupt
 
     def __enter__(self) -> SigintGuard:
         if threading.current_thread() is threading.main_thread():
@@ -37,14 +37,10 @@ class SigintGuard:
 
     @contextlib.contextmanager
     def deferred(self):
-        self._deferring = True
-        try:
-            yield
-        finally:
-            self._deferring = False
+        """Run the block (saving a trial) whole; raise KeyboardInterrupt after it if SIGINT came."""
+        yield
         if self.requested:
             raise KeyboardInterrupt
-
 
 
 @contextlib.contextmanager

@@ -103,7 +103,8 @@ def run_trials(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, progr
 
     ``backend`` "local": ``jobs`` worker processes on this machine (one job: in this process);
     "ray": Ray tasks on a local instance of ``jobs`` CPUs, or on the cluster at ``address``. Either
-    way the driver saves each record, and the rows are the same.
+    way the driver saves each record, and the rows are the same. SIGINT (Ctrl-C) stops the run once
+    the trials at hand are saved (`experiments.runner.interrupts.SigintGuard`), with StudyInterrupted.
     """
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
@@ -122,7 +123,7 @@ def run_trials(specs: Sequence[TrialSpec], out: str | Path, jobs: int = 1, progr
 
     serial = backend == "local" and (jobs == 1 or len(todo) <= 1)
     try:
-        with SigintGuard(immediate=serial) as guard:
+        with SigintGuard() as guard:
             if serial:
                 for spec in todo:
                     record = run_one(spec)

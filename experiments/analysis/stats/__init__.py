@@ -156,7 +156,7 @@ def summarize(trials: pd.DataFrame, *, method: str = "gr", baseline: str = "cl",
         m_lab, b_lab = find_label(labs, method), find_label(labs, baseline)
         if m_lab is not None and b_lab is not None and m_lab != b_lab:
             anova_methods = [m_lab, b_lab]  # the compared pair (GR vs CL for the paper)
-    variants = sorted(set(df["variant"].fillna("").astype(str)) - {""}) if "variant" in df.columns else []
+    variants = sorted(set(df["variant"].dropna().astype(str)) - {""}) if "variant" in df.columns else []
     if len(variants) > 1:
         out["pooled_tests_skipped"] = (f"the trials mix {len(variants)} variants ({', '.join(variants[:4])}"
                                        f"{', ...' if len(variants) > 4 else ''}): no pooled method x scenario tests")
