@@ -38,11 +38,6 @@ def _header(stamp_ns: int, frame_id: str):
                                     frame_id=frame_id)
 
 
-def stamp_ns(header) -> int:
-    """A header's stamp in ns (ROS 1 and ROS 2 headers alike)."""
-    return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
-
-
 def _vector(x: float, y: float, z: float = 0.0):
     return T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=float(z))
 
@@ -74,14 +69,6 @@ def laser_scan(scan: ScanMessage):
                          time_increment=float(scan.time_increment), scan_time=float(scan.scan_time),
                          range_min=float(scan.range_min), range_max=float(scan.range_max),
                          ranges=np.asarray(scan.ranges, dtype=np.float32), intensities=np.zeros(0, dtype=np.float32))
-
-
-def scan_message(msg) -> ScanMessage:
-    """A deserialized LaserScan (ROS 1 or 2) as a `ScanMessage` (ValueError for inconsistent fields)."""
-    return ScanMessage(str(msg.header.frame_id).lstrip("/"), stamp_ns(msg.header), np.float32(msg.angle_min),
-                       np.float32(msg.angle_max), np.float32(msg.angle_increment), np.float32(msg.time_increment),
-                       np.float32(msg.scan_time), np.float32(msg.range_min), np.float32(msg.range_max),
-                       np.asarray(msg.ranges, dtype=np.float32))
 
 
 def transform(stamp: int, parent: str, child: str, pose: Pose2D):

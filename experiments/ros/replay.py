@@ -1,20 +1,10 @@
 """Replay a bag's laser scans through a localizer (and a belief stage) offline.
 
 Any bag ``rosbags.highlevel.AnyReader`` reads: ROS 1 (``.bag``) or ROS 2 (a directory, sqlite3 or
-MCAP storage). Time runs on the bag's clock; messages sharing a bag time are taken odometry
-first, then scans, then belief updates, so a recorded sim step replays as it ran:
-
-1. ``/odom`` (nav_msgs/Odometry) sets the twist (v, omega) used to de-skew scans.
-2. Each LaserScan topic keeps its newest message; when every requested topic has a new one they
-   are merged into ``frame`` (`experiments.ros.scans.merge_scans`: extrinsics from /tf_static, or
-   given; de-skewed when /odom is present, ``deskew`` holds and a unit has time_increment > 0) and
-   localized; the estimate is stamped with the merged scan's stamp.
-3. Each ``/odom`` message updates a `controllers.BeliefStage` (``filter``: None, "ekf", "ukf") with
-   its twist, dt from the odometry stamps (the first message takes the second's) and the newest
-   estimate since the last update, carried over its age (odometry stamp minus estimate stamp).
-4. A gap of more than ``RESTART_GAP`` s between merged scans resets the localizer, one between
-   odometry messages starts a new belief stage: a new episode (`experiments.ros.record` leaves
-   a longer gap between episodes) or a new recording.
+MCAP storage). Time runs on the bag's clock; the bag's messages go through
+`experiments.ros.pipeline.ScanPipeline` (the path the live `experiments.ros.detect` runs too) in bag
+time order, messages sharing a bag time odometry twist first, then scans, then belief updates, so a
+recorded sim step replays as it ran.
 
 Outputs (in ``out``, written to a temporary folder and moved in when complete): ``estimates.csv``
 (one row per merged scan), ``beliefs.csv`` (one row per odometry update), ``replay.png`` (x, y,
@@ -32,7 +22,7 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,65 +34,21 @@ from rosbags.rosbag1 import ReaderError as Reader1Error
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError
 from rosbags.serde import SerdeError
-from scipy.spatial.transform import Rotation
 
-from controllers.belief import BeliefStage
 from dock_env.geometry import Pose2D
-from dock_env.localization import CartEstimate, make_localizer, takes_lidar
+from dock_env.localization import CartEstimate
 from dock_env.specs import CartSpec, LidarSpec
 from experiments.ros import messages as m
-from experiments.ros.scans import NS, Extrinsic, ScanMessage, lidar_spec_from_scans, merge_scans, yaw_quaternion
+from experiments.ros.pipeline import RESTART_GAP, BeliefUpdate, Localized, ScanPipeline, parse_extrinsic, scan_localizer
+from experiments.ros.scans import NS
 from experiments.runner.files import write_json
 from experiments.runner.provenance import manifest
 
 ESTIMATE_TOPIC, BELIEF_TOPIC = "/replay/estimate", "/replay/belief"
-RESTART_GAP = 1.0  # s
 OUTPUTS = ("estimates.csv", "beliefs.csv", "replay.png", "replay.json", "bag")
 ESTIMATE_COLUMNS = ["t_s", "stamp_s", "n_points", "valid", "x_m", "y_m", "yaw_rad", "loc_ms"]
 BELIEF_COLUMNS = ["t_s", "valid", "x_m", "y_m", "yaw_rad", "fresh", "lost"]
 _BAG_ERRORS = (AnyReaderError, ReaderError, Reader1Error, SerdeError, ConverterError)  # what rosbags raises
-
-
-def parse_extrinsic(text: str) -> tuple[str, Extrinsic]:
-    """``FRAME=x,y,yaw`` (m, m, rad) -> (FRAME, its planar extrinsic)."""
-    frame, _, values = text.partition("=")
-    try:
-        x, y, yaw = (float(v) for v in values.split(","))
-    except ValueError:
-        raise ValueError(f"extrinsic must be FRAME=x,y,yaw (m, m, rad), got {text!r}") from None
-    if not frame or not all(map(math.isfinite, (x, y, yaw))):
-        raise ValueError(f"extrinsic must be FRAME=x,y,yaw with finite numbers, got {text!r}")
-    return frame, Extrinsic.from_transform((x, y, 0.0), yaw_quaternion(yaw))
-
-
-class StaticTree:
-    """The /tf_static transforms: child frame -> (parent, translation, quaternion)."""
-
-    def __init__(self):
-        self.parents: dict[str, tuple[str, tuple, tuple]] = {}
-
-    def add(self, message) -> None:
-        for tf in message.transforms:
-            t, q = tf.transform.translation, tf.transform.rotation
-            self.parents[tf.child_frame_id.lstrip("/")] = (tf.header.frame_id.lstrip("/"), (t.x, t.y, t.z),
-                                                            (q.x, q.y, q.z, q.w))
-
-    def extrinsic(self, base: str, frame: str) -> Extrinsic:
-        """T_base_frame composed along the chain frame -> ... -> base, projected on base's plane (a single
-        link is taken as it is recorded)."""
-        if frame in self.parents and self.parents[frame][0] == base:
-            _, t, q = self.parents[frame]
-            return Extrinsic.from_transform(t, q)
-        rotation, translation, node = Rotation.identity(), np.zeros(3), frame
-        while node != base:
-            if node not in self.parents:
-                raise ValueError(f"no /tf_static path from {base!r} to {frame!r} (known frames: "
-                                 f"{', '.join(sorted(self.parents)) or 'none'}); pass --extrinsic {frame}=x,y,yaw")
-            parent, t, q = self.parents[node]
-            step = Rotation.from_quat(q)
-            rotation, translation = step * rotation, step.apply(translation) + np.asarray(t, dtype=float)
-            node = parent
-        return Extrinsic.from_transform(translation, rotation.as_quat())
 
 
 @contextlib.contextmanager
@@ -141,35 +87,17 @@ def _estimate_row(t: float, stamp: float, n: int, estimate: CartEstimate | None,
             "yaw_rad": yaw, "loc_ms": ms}
 
 
-_OdometryStep = tuple[int, int, float, float, CartEstimate | None]  # stamp, bag time (ns), v, omega, estimate
-
-
 class _Replayer:
-    """One pass over a bag (see the module docstring), writing the output bag as it goes."""
+    """One pass over a bag through a `ScanPipeline`, writing the output bag as it goes."""
 
-    def __init__(self, reader: AnyReader, writer: Writer, make: Callable[[LidarSpec | None], Any],
-                 scan_topics: list[str], frame: str, extrinsics: dict[str, Extrinsic], deskew: bool, odom_topic: str,
-                 filter: str | None, lidar: LidarSpec | None):
-        self.reader, self.writer, self.make, self.lidar_base = reader, writer, make, lidar
-        self.localizer: Any = None  # made from the first complete set of scans (`_localizer`)
-        self.lidar: dict[str, Any] = {}  # what the localizer was told of the lidar, for replay.json
-        self.scan_topics, self.frame, self.deskew, self.odom_topic = scan_topics, frame, deskew, odom_topic
-        self.extrinsics, self.static = dict(extrinsics), StaticTree()
-        self.filter = filter
-        self.belief = BeliefStage(filter)
-        self.last_scan: int | None = None
-        self.twist: tuple[float, float] | None = None
-        self.deskewed = 0  # merged scans de-skewed
-        self.newest: dict[str, ScanMessage] = {}
-        self.pending: CartEstimate | None = None
-        self.last_odom: int | None = None
-        self.first: _OdometryStep | None = None  # the first odometry step of a belief, waiting for its dt
+    def __init__(self, reader: AnyReader, writer: Writer, pipeline: ScanPipeline, odom_topic: str):
+        self.reader, self.writer, self.pipeline, self.odom_topic = reader, writer, pipeline, odom_topic
         self.estimates: list[dict] = []
         self.beliefs: list[dict] = []
         self.out_connections: dict = {}
 
     def run(self) -> None:
-        reader = self.reader
+        reader, pipeline = self.reader, self.pipeline
         copies = {}
         for connection in reader.connections:
             if connection.topic in (ESTIMATE_TOPIC, BELIEF_TOPIC):
@@ -184,7 +112,7 @@ class _Replayer:
                     connection.topic, connection.msgtype, typestore=reader.typestore,
                     serialization_format=ext.serialization_format, offered_qos_profiles=ext.offered_qos_profiles)
         for connection, _, raw in reader.messages([c for c in reader.connections if c.topic == "/tf_static"]):
-            self.static.add(reader.deserialize(raw, connection.msgtype))
+            pipeline.add_static(reader.deserialize(raw, connection.msgtype))
         for t_ns, group in itertools.groupby(reader.messages(), key=lambda item: item[1]):
             items = list(group)
             for connection, _, raw in items:
@@ -192,93 +120,30 @@ class _Replayer:
                     self.writer.write(copies[connection.id], t_ns, raw)
             odoms: list[Any] = [reader.deserialize(raw, c.msgtype) for c, _, raw in items if c.topic == self.odom_topic]
             if odoms:
-                twist = odoms[-1].twist.twist
-                self.twist = (float(twist.linear.x), float(twist.angular.z))
+                pipeline.twist(odoms[-1])
             for connection, _, raw in items:
-                if connection.topic in self.scan_topics:
-                    self._scan(connection.topic, m.scan_message(reader.deserialize(raw, connection.msgtype)), t_ns)
+                if connection.topic in pipeline.scan_topics:
+                    localized = pipeline.scan(connection.topic, reader.deserialize(raw, connection.msgtype), t_ns)
+                    if localized is not None:
+                        self._estimate(localized)
             for odom in odoms:
-                self._odometry(odom, t_ns)
+                for update in pipeline.odometry(odom, t_ns):
+                    self._belief(update)
 
-    def _extrinsic(self, frame_id: str) -> Extrinsic:
-        if frame_id not in self.extrinsics:
-            self.extrinsics[frame_id] = self.static.extrinsic(self.frame, frame_id)
-        return self.extrinsics[frame_id]
-
-    def _scan(self, topic: str, scan: ScanMessage, t_ns: int) -> None:
-        self.newest[topic] = scan
-        if len(self.newest) < len(self.scan_topics):
-            return
-        scans = [self.newest[t] for t in self.scan_topics]
-        self.newest = {}
-        restart = self.last_scan is not None and (t_ns - self.last_scan) / NS > RESTART_GAP
-        if restart and hasattr(self.localizer, "reset"):
-            self.localizer.reset()
-        self.last_scan = t_ns
-        timed = any(s.time_increment > 0 for s in scans)
-        twist = self.twist if self.deskew and timed else None
-        self.deskewed += twist is not None
-        extrinsics = [self._extrinsic(s.frame_id) for s in scans]
-        if self.localizer is None:
-            self.localizer = self._localizer(scans, extrinsics)
-        merged = merge_scans(scans, extrinsics, twist)
-        start = time.perf_counter()
-        estimate = self.localizer.estimate(merged.points)
-        ms = (time.perf_counter() - start) * 1000.0
-        estimate = estimate if isinstance(estimate, CartEstimate) else None
+    def _estimate(self, localized: Localized) -> None:
+        estimate, t_ns = localized.estimate, localized.t_ns
         if estimate is not None:
-            estimate = CartEstimate(estimate.pose, estimate.covariance, estimate.debug, merged.stamp)
-            self.pending = estimate
-            self._write(ESTIMATE_TOPIC, t_ns, m.pose_with_covariance(round(merged.stamp * NS), self.frame,
+            self._write(ESTIMATE_TOPIC, t_ns, m.pose_with_covariance(round(localized.stamp * NS), self.pipeline.frame,
                                                                      estimate.pose, estimate.covariance))
-        self.estimates.append(_estimate_row(t_ns / NS, merged.stamp, len(merged.points), estimate, ms))
+        self.estimates.append(_estimate_row(t_ns / NS, localized.stamp, localized.n_points, estimate, localized.ms))
 
-    def _localizer(self, scans: list[ScanMessage], extrinsics: list[Extrinsic]):
-        """The localizer for these units: told their `LidarSpec` (read from the scans and extrinsics,
-        `lidar_spec_from_scans`; noise from ``lidar``) when its factory takes one, as in the env."""
-        try:
-            spec = lidar_spec_from_scans(scans, extrinsics, self.lidar_base)
-        except ValueError as error:  # units that differ: the localizer keeps its defaults, and says so
-            self.lidar = {"derived": False, "why": str(error)}
-            return self.make(None)
-        self.lidar = {"derived": True, "n_beams": spec.n_beams,
-                      "angle_increment_deg": math.degrees(spec.angle_increment), "scan_period_s": spec.scan_period,
-                      "range_sigma_m": spec.range_sigma, "range_sigma_per_m": spec.range_sigma_per_m,
-                      "mounts": [[m.x, m.y, m.yaw] for m in spec.mounts]}
-        return self.make(spec)
-
-    def _odometry(self, odom, t_ns: int) -> None:
-        """One odometry message: a belief update over the time since the previous one (the first
-        waits for the second, which tells its period)."""
-        stamp, twist = m.stamp_ns(odom.header), odom.twist.twist
-        step = (stamp, t_ns, float(twist.linear.x), float(twist.angular.z), self.pending)
-        self.pending = None
-        previous, self.last_odom = self.last_odom, stamp
-        if previous is not None and (stamp - previous) / NS > RESTART_GAP:
-            self.belief, previous = BeliefStage(self.filter), None
-        if previous is None:
-            self.first = step
-            return
-        if stamp <= previous:
-            self.pending = step[-1]
-            return
-        dt = (stamp - previous) / NS
-        if self.first is not None:
-            self._update(*self.first, dt)
-            self.first = None
-        self._update(*step, dt)
-
-    def _update(self, stamp: int, t_ns: int, v: float, omega: float, estimate: CartEstimate | None, dt: float) -> None:
-        measurement = None if estimate is None else (estimate.pose.x, estimate.pose.y, estimate.pose.yaw)
-        age = 0.0 if estimate is None or estimate.stamp is None else max(stamp / NS - estimate.stamp, 0.0)
-        self.belief.update(measurement, v, omega, dt, age)
-        pose = self.belief.pose
-        if pose is not None:
-            covariance = None if self.belief.filter is None else self.belief.filter.covariance
-            self._write(BELIEF_TOPIC, t_ns, m.pose_with_covariance(stamp, self.frame, Pose2D(*pose), covariance))
-        x, y, yaw = pose if pose is not None else (math.nan,) * 3
-        self.beliefs.append({"t_s": t_ns / NS, "valid": pose is not None, "x_m": x, "y_m": y, "yaw_rad": yaw,
-                             "fresh": self.belief.fresh, "lost": self.belief.lost})
+    def _belief(self, update: BeliefUpdate) -> None:
+        if update.pose is not None:
+            self._write(BELIEF_TOPIC, update.t_ns, m.pose_with_covariance(update.stamp_ns, self.pipeline.frame,
+                                                                          Pose2D(*update.pose), update.covariance))
+        x, y, yaw = update.pose if update.pose is not None else (math.nan,) * 3
+        self.beliefs.append({"t_s": update.t_ns / NS, "valid": update.pose is not None, "x_m": x, "y_m": y,
+                             "yaw_rad": yaw, "fresh": update.fresh, "lost": update.lost})
 
     def _write(self, topic: str, t_ns: int, message) -> None:
         if topic not in self.out_connections:
@@ -350,12 +215,8 @@ def replay(bag: str | os.PathLike, out: str | os.PathLike, localizer: str = "gr"
     if not bag.exists():
         raise FileNotFoundError(f"no such bag: {bag}")
     _check_out(out)
-    if getattr(make_localizer(localizer, cart), "uses_truth", False):
-        raise ValueError(f"localizer {localizer!r} reads the truth, not scans; replay needs a scan localizer")
+    make = scan_localizer(localizer, cart)
     given = dict(parse_extrinsic(text) for text in extrinsics)
-
-    def make(spec: LidarSpec | None):
-        return make_localizer(localizer, cart, spec if spec is not None and takes_lidar(localizer) else None)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
     try:
@@ -376,7 +237,8 @@ def replay(bag: str | os.PathLike, out: str | os.PathLike, localizer: str = "gr"
                 raise ValueError(f"odometry topic {odom_topic!r} is {odom_type}, not {m.ODOMETRY}")
             writer = Writer(tmp / "bag", version=8, storage_plugin=StoragePlugin.MCAP)
             with writer:
-                replayer = _Replayer(reader, writer, make, topics, frame, given, deskew, odom_topic, filter, lidar)
+                pipeline = ScanPipeline(make, topics, frame, given, deskew, filter, lidar)
+                replayer = _Replayer(reader, writer, pipeline, odom_topic)
                 try:
                     replayer.run()
                 except _BAG_ERRORS as error:
@@ -392,7 +254,7 @@ def replay(bag: str | os.PathLike, out: str | os.PathLike, localizer: str = "gr"
         (tmp / "replay.png").write_bytes(_plot(estimates, beliefs, f"{bag.name}: {localizer}"
                                                                    f"{'+' + filter if filter else ''}"))
         summary = {"bag": str(bag), "ros1": is_ros1, "localizer": localizer, "filter": filter, "frame": frame,
-                   "scan_topics": topics, "lidar": replayer.lidar, "deskewed_scans": replayer.deskewed,
+                   "scan_topics": topics, "lidar": pipeline.lidar_info, "deskewed_scans": pipeline.deskewed,
                    "scans": len(estimates),
                    "estimates": int(estimates["valid"].sum()), "beliefs": len(beliefs), "wall_s": wall,
                    "scans_per_s": len(estimates) / wall, "loc_ms_median": float(estimates["loc_ms"].median())}

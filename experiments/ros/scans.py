@@ -87,6 +87,20 @@ class ScanMessage:
         return (len(self.ranges) - 1) * float(self.time_increment)
 
 
+def stamp_ns(header) -> int:
+    """A message header's stamp in ns (ROS 1 and ROS 2 headers alike)."""
+    return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
+
+
+def scan_message(msg) -> ScanMessage:
+    """A LaserScan message (ROS 1 or 2, from a bag or DDS) as a `ScanMessage` (ValueError for
+    inconsistent fields)."""
+    return ScanMessage(str(msg.header.frame_id).lstrip("/"), stamp_ns(msg.header), np.float32(msg.angle_min),
+                       np.float32(msg.angle_max), np.float32(msg.angle_increment), np.float32(msg.time_increment),
+                       np.float32(msg.scan_time), np.float32(msg.range_min), np.float32(msg.range_max),
+                       np.asarray(msg.ranges, dtype=np.float32))
+
+
 def laser_frame(unit: int) -> str:
     return f"laser_{unit}"
 
