@@ -80,33 +80,53 @@ def run_trial(env, controller, seed: int, start_offset=None, max_steps: int | No
     given = {"start_offset": start_offset, "start_distance": start_distance}
     options = {key: value for key, value in given.items() if value is not None} or None
     obs, info = env.reset(seed=seed, options=options)
-    dt = env.unwrapped.dt
-    truth, cart, raw, beliefs, actions, loc_ms = [], [], [], [], [], []
-
-    def record(info) -> None:
-        truth.append(_row(info["truth"]))
-        cart.append(_row(info["truth_cart"]))
-        raw.append(_row(info["estimate"].pose if info["estimate"] is not None else None))
-        loc_ms.append(stage.last_loc_ms)
-
-    record(info)
+    recorder = TrialRecorder(stage, env.unwrapped.dt)
+    recorder.record(info)
     terminated = truncated = False
     episode_start = True
-    steps = 0
-    while not (terminated or truncated) and (max_steps is None or steps < max_steps):
+    while not (terminated or truncated) and (max_steps is None or len(recorder.actions) < max_steps):
         action, _ = controller.predict(obs, state=None, episode_start=np.array([episode_start]),
                                        deterministic=True)
         episode_start = False
-        beliefs.append(_row(getattr(controller, "belief", None)))
-        actions.append(np.asarray(action, dtype=float).reshape(2))
+        recorder.act(controller, action)
         obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        record(info)
-    beliefs.append(_row(getattr(controller, "belief", None)))
-    return TrialResult(
-        success=bool(info["is_success"]), collided=bool(info["collision"]), terminated=bool(terminated),
-        steps=steps, final_phase=str(info["phase"]), stop_errors=_row(info["stop_errors"]),
-        pin_errors=_row(info["pin_errors"]),
-        times=np.arange(steps + 1) * dt, truth_in_stop=np.array(truth), truth_cart=np.array(cart),
-        raw_estimates=np.array(raw), beliefs=np.array(beliefs), actions=np.array(actions).reshape(-1, 2),
-        loc_ms=np.array(loc_ms))
+        recorder.record(info)
+    return recorder.result(info, success=bool(info["is_success"]), collided=bool(info["collision"]),
+                           terminated=bool(terminated), final_phase=str(info["phase"]),
+                           stop_errors=_row(info["stop_errors"]))
+
+
+class TrialRecorder:
+    """What a closed loop keeps of each step, for its `TrialResult`: ``record(info)`` after the reset
+    and after every step, ``act(controller, action)`` before each step (the controller's ``belief``,
+    if it has one, and the action); ``result(...)`` at the end."""
+
+    def __init__(self, stage, dt: float):
+        self.stage, self.dt = stage, dt
+        self.truth: list = []
+        self.cart: list = []
+        self.raw: list = []
+        self.loc_ms: list = []
+        self.beliefs: list = []
+        self.actions: list = []
+
+    def record(self, info) -> None:
+        self.truth.append(_row(info["truth"]))
+        self.cart.append(_row(info["truth_cart"]))
+        self.raw.append(_row(info["estimate"].pose if info["estimate"] is not None else None))
+        self.loc_ms.append(self.stage.last_loc_ms)
+
+    def act(self, controller, action) -> None:
+        self.beliefs.append(_row(getattr(controller, "belief", None)))
+        self.actions.append(np.asarray(action, dtype=float).reshape(2))
+
+    def result(self, info, success: bool, collided: bool, terminated: bool, final_phase: str,
+               stop_errors: tuple[float, float, float]) -> TrialResult:
+        """The `TrialResult` of the steps recorded; ``info``: the last step's."""
+        steps = len(self.actions)
+        beliefs = [*self.beliefs, self.beliefs[-1] if self.beliefs else _NAN_POSE]
+        return TrialResult(
+            success=success, collided=collided, terminated=terminated, steps=steps, final_phase=final_phase,
+            stop_errors=stop_errors, pin_errors=_row(info["pin_errors"]), times=np.arange(steps + 1) * self.dt,
+            truth_in_stop=np.array(self.truth), truth_cart=np.array(self.cart), raw_estimates=np.array(self.raw),
+            beliefs=np.array(beliefs), actions=np.array(self.actions).reshape(-1, 2), loc_ms=np.array(self.loc_ms))
