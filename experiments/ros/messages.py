@@ -22,6 +22,9 @@ ODOMETRY = "nav_msgs/msg/Odometry"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 POSE_COV = "geometry_msgs/msg/PoseWithCovarianceStamped"
 TWIST = "geometry_msgs/msg/Twist"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+CLOCK = "rosgraph_msgs/msg/Clock"
+DIAGNOSTICS = "diagnostic_msgs/msg/DiagnosticArray"
 _FOREVER = QosTime(2147483647, 4294967295)
 # /tf_static is latched: a late subscriber (or a player seeking) still gets the extrinsics
 LATCHED = [Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, _FOREVER, _FOREVER,
@@ -95,6 +98,25 @@ def odometry(stamp: int, pose: Pose2D, v: float, omega: float, frame: str = "odo
 def pose_with_covariance(stamp: int, frame: str, pose: Pose2D, covariance: np.ndarray | None):
     return T[POSE_COV](header=_header(stamp, frame), pose=T["geometry_msgs/msg/PoseWithCovariance"](
         pose=_pose(pose), covariance=covariance_6x6(covariance)))
+
+
+def pose_stamped(stamp: int, frame: str, pose: Pose2D):
+    """``geometry_msgs/PoseStamped``: ``pose`` in ``frame`` at ``stamp`` (ns)."""
+    return T[POSE_STAMPED](header=_header(stamp, frame), pose=_pose(pose))
+
+
+def clock(stamp: int):
+    """``rosgraph_msgs/Clock``: sim time ``stamp`` (ns), as a simulator publishes it on /clock."""
+    sec, nanosec = divmod(int(stamp), NS)
+    return T[CLOCK](clock=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec))
+
+
+def diagnostics(stamp: int, name: str, level: int, text: str, values: dict[str, str], hardware_id: str = ""):
+    """``diagnostic_msgs/DiagnosticArray`` with one status (level 0 OK, 1 WARN, 2 ERROR, 3 STALE)."""
+    status = T["diagnostic_msgs/msg/DiagnosticStatus"](
+        level=int(level), name=name, message=text, hardware_id=hardware_id,
+        values=[T["diagnostic_msgs/msg/KeyValue"](key=k, value=str(v)) for k, v in values.items()])
+    return T[DIAGNOSTICS](header=_header(stamp, ""), status=[status])
 
 
 def twist(v: float, omega: float):
