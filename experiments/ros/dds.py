@@ -70,7 +70,7 @@ class Node:
         return DataWriter(self.participant, Topic(self.participant, dds_topic(topic), cls), qos=qos)
 
     def reader(self, topic: str, cls: type, qos: Qos = DEFAULT) -> DataReader:
-        reader = DataReader(self.participant, Topic(self.participant, dds_topic(topic), cls), qos=qos)
+        reader: DataReader = DataReader(self.participant, Topic(self.participant, dds_topic(topic), cls), qos=qos)
         condition = ReadCondition(reader, SampleState.Any)
         self.waitset.attach(condition)
         self.readers[topic] = reader
