@@ -27,6 +27,8 @@ TOOLS = {
     "demo": ("one docking episode written as PNG + GIF", "experiments.tools.commands:Demo"),
     "record": ("record simulated episodes as a ROS 2 bag (MCAP)", "experiments.tools.commands:Record"),
     "replay": ("localize the laser scans of any ROS 1/2 bag offline", "experiments.tools.commands:Replay"),
+    "ros": ("live ROS 2 nodes over DDS: detect (GR as a dock detector), sim (the env), pid (a controller)",
+            "experiments.ros.command:Ros"),
 }
 
 DESCRIPTION = """\
