@@ -42,6 +42,7 @@ class TrialSpec:
     prior: bool = False  # the localization stage tracks the navigation prior (dock_env.localization_stage)
     policy_label: str = ""  # tells a saved policy from the controller's others ("": none): see controller_label
     localizer_params: str = ""  # KEY=VALUE;... for the localizer's factory ("": its defaults): see localizer_label
+    docking: str = ""  # "": one approach; else the docking behaviour's KEY=VALUE;... (controllers.docking.make_params)
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -57,6 +58,13 @@ class TrialSpec:
         if self.localizer_params != canonical_params(self.localizer_params.split(";")):
             raise ValueError("TrialSpec.localizer_params must be KEY=VALUE items joined by ';', sorted by key "
                              f"(canonical_params), got {self.localizer_params!r}")
+        if self.docking:
+            from controllers.docking import make_params
+
+            make_params(self.docking)  # ValueError naming a bad key or value
+            if self.docking != canonical_params(self.docking.split(";")):
+                raise ValueError("TrialSpec.docking must be KEY=VALUE items joined by ';', sorted by key "
+                                 f"(canonical_params), got {self.docking!r}")
         if self.policy_label and not (self.controller_path and _is_name(self.policy_label)):
             raise ValueError("TrialSpec.policy_label must be letters, digits, '_' or '.' and needs a "
                              f"controller_path, got {self.policy_label!r}")
@@ -84,6 +92,8 @@ class TrialSpec:
         on every system."""
         extra = ("" if self.profile == "ideal" else f"-{self.profile}") + ("-deskew" if self.deskew else "")
         extra += (f"-{self.variant}" if self.variant else "") + ("-prior" if self.prior else "")
+        if self.docking:  # "max_retries=3;verify_scale=0.5" -> "-dock-max_retries3-verify_scale0.5"
+            extra += "-dock-" + self.docking.replace("=", "").replace(";", "-")
         if self.start_distance != DEFAULT_START_DISTANCE:
             extra += f"-d{round(self.start_distance * 1000)}"
         methods = f"{self.localizer_label}-{self.controller_label}".replace(":", "..")

@@ -70,7 +70,8 @@ def write_tables(out: str | Path, trial_ids: Sequence[str]) -> pd.DataFrame:
     """trials.csv and trajectories.csv from the per-trial files, sorted by trial id."""
     out = Path(out)
     records = load_records(out, trial_ids)
-    trials = pd.DataFrame([r["row"] for r in records], columns=TRIAL_COLUMNS)
+    extra = list(dict.fromkeys(k for r in records for k in r["row"] if k not in TRIAL_COLUMNS))  # DOCKING_COLUMNS
+    trials = pd.DataFrame([r["row"] for r in records], columns=TRIAL_COLUMNS + extra)
     frames = []
     for r in records:
         traj = pd.DataFrame(r["trajectory"])

@@ -22,6 +22,9 @@ TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller",
                  "steps", "time_to_stop_s", "est_rate", "est_y_jitter_mm", "est_yaw_jitter_deg",
                  "belief_y_jitter_mm", "belief_yaw_jitter_deg", "loc_ms_median", "profile", "deskew",
                  "start_distance_m", "variant", "prior"]
+# a docking trial's columns besides those (TrialSpec.docking; controllers.docking.DockingResult); times in sim s
+DOCKING_COLUMNS = ["docking", "attempts", "attempt_s", "dock_time_s", "retry_cost_s", "first_success",
+                   "failure_reason", "dock_state"]
 TRAJECTORY_COLUMNS = ["trial_id", "scenario", "localizer", "controller", "t_s", "x_mm", "y_mm", "yaw_deg",
                       "est_x_mm", "est_y_mm", "est_yaw_deg"]
 
@@ -37,8 +40,15 @@ def run_one(spec: TrialSpec) -> dict:
     env = make_env(spec)
     params = {"path": spec.controller_path} if spec.controller_path else {}
     controller = controllers.make_from_label(spec.controller, **params)
-    result = controllers.run_trial(env, controller, seed=spec.seed, start_offset=(spec.start_y, spec.start_yaw),
-                                   start_distance=spec.start_distance)
+    start = {"seed": spec.seed, "start_offset": (spec.start_y, spec.start_yaw), "start_distance": spec.start_distance}
+    docking = None
+    if spec.docking:
+        from controllers.docking import DockingBehaviour, make_params, run_docking
+
+        docking = run_docking(env, DockingBehaviour(controller, make_params(spec.docking)), **start)
+        result = docking.trial
+    else:
+        result = controllers.run_trial(env, controller, **start)
     env.close()
     x_err, y_err, yaw_err = result.stop_errors
     est_err, belief_err = result.estimate_errors, result.belief_errors
@@ -59,6 +69,8 @@ def run_one(spec: TrialSpec) -> dict:
         "profile": spec.profile, "deskew": spec.deskew, "start_distance_m": spec.start_distance,
         "variant": spec.variant, "prior": spec.prior,
     }
+    if docking is not None:
+        row |= docking_columns(spec.docking, docking)
     estimate_in_s = _estimates_in_stop(result.raw_estimates, env.unwrapped.task.stop_distance)
     trajectory = {
         "t_s": result.times.tolist(), "x_mm": (result.truth_in_stop[:, 0] * 1000).tolist(),
@@ -68,6 +80,20 @@ def run_one(spec: TrialSpec) -> dict:
         "est_yaw_deg": np.degrees(estimate_in_s[:, 2]).tolist(),
     }
     return {"spec": asdict(spec), "row": row, "trajectory": trajectory}
+
+
+def docking_columns(text: str, docking) -> dict:
+    """The `DOCKING_COLUMNS` of a `controllers.docking.DockingResult` run with parameters ``text``:
+    ``attempt_s`` joins each attempt's duration (detection to its end) with ';', ``retry_cost_s`` is
+    the mean time from one attempt's end to the next one's (back out, detect, approach; NaN without a
+    retry), ``dock_time_s`` the time from the start to done or failed."""
+    ends = [a.end_s for a in docking.attempts]
+    gaps = np.diff(ends)
+    return {"docking": text, "attempts": len(docking.attempts),
+            "attempt_s": ";".join(f"{a.end_s - a.start_s:.1f}" for a in docking.attempts),
+            "dock_time_s": docking.time_s, "retry_cost_s": float(np.mean(gaps)) if len(gaps) else float("nan"),
+            "first_success": docking.first_success, "failure_reason": docking.failure_reason,
+            "dock_state": docking.trial.final_phase}
 
 
 def _estimates_in_stop(cart_in_robot: np.ndarray, stop_distance: float) -> np.ndarray:
