@@ -84,17 +84,27 @@ class Node:
                 for sample in reader.take(N=256, condition=condition)]
 
     def published_topics(self) -> list[str]:
-        """The ROS topics (``/name``) some participant on the domain publishes, as discovered so far."""
+        """The ROS topics (``/name``) other participants on the domain publish, as discovered so far."""
         reader = BuiltinDataReader(self.participant, BuiltinTopicDcpsPublication)
-        names = {p.topic_name for p in reader.take(N=1000)}
+        names = {p.topic_name for p in reader.take(N=1000) if p.participant_key != self.participant.guid}
         return sorted("/" + n[3:] for n in names if n.startswith("rt/"))
 
+    def wait_for_writers(self, timeout: float) -> None:
+        """Wait until every reader of this node has matched a writer (ValueError after ``timeout`` s)."""
+        deadline = time.monotonic() + timeout
+        while not all(r.get_matched_publications() for r in self.readers.values()):
+            if time.monotonic() > deadline:
+                missing = [t for t, r in self.readers.items() if not r.get_matched_publications()]
+                raise ValueError(f"no publisher of {', '.join(missing)} within {timeout:g} s (DDS domain "
+                                 f"{self.domain})")
+            time.sleep(0.01)
+
     def wait_for_readers(self, writers: list[DataWriter], timeout: float) -> None:
-        """Wait until every writer has matched a reader (TimeoutError after ``timeout`` s)."""
+        """Wait until every writer has matched a reader (ValueError after ``timeout`` s)."""
         deadline = time.monotonic() + timeout
         while not all(w.get_matched_subscriptions() for w in writers):
             if time.monotonic() > deadline:
                 missing = [w.topic.name for w in writers if not w.get_matched_subscriptions()]
-                raise TimeoutError(f"no subscriber on {', '.join(missing)} within {timeout} s "
+                raise ValueError(f"no subscriber on {', '.join(missing)} within {timeout:g} s "
                                    f"(DDS domain {self.domain})")
             time.sleep(0.01)

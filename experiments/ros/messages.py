@@ -111,8 +111,8 @@ def clock(stamp: int):
     return T[CLOCK](clock=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec))
 
 
-def diagnostics(stamp: int, name: str, level: int, text: str, values: dict[str, str], hardware_id: str = ""):
-    """``diagnostic_msgs/DiagnosticArray`` with one status (level 0 OK, 1 WARN, 2 ERROR, 3 STALE)."""
+def diagnostics(stamp: int, name: str, level: int, text: str, values: dict[str, object], hardware_id: str = ""):
+    """``diagnostic_msgs/DiagnosticArray`` with one status (level 0 OK, 1 WARN, 2 ERROR, 3 STALE), values as strings."""
     status = T["diagnostic_msgs/msg/DiagnosticStatus"](
         level=int(level), name=name, message=text, hardware_id=hardware_id,
         values=[T["diagnostic_msgs/msg/KeyValue"](key=k, value=str(v)) for k, v in values.items()])
