@@ -58,6 +58,8 @@ BUILT_IN = {
                      "learned policies (estimate or scan) vs PID (raw, EKF) on the paper, hard, worn and "
                      "robustness sets"),
     "certify": _Lazy("experiments.studies.certify:CertifyStudy", "ASTM F3499-21 success-run test: n docks in a row"),
+    "docking": _Lazy("experiments.studies.docking:DockingStudy", "the docking behaviour with retries off and on: paper "
+                     "protocol, robustness suite, realism profile 'paper'"),
 }
 
 _table: Any = None  # the Registry, made on first use: `catalog` reads no module of dock_env
