@@ -78,9 +78,9 @@ class Ros:
         node = detector(localizer=args.localizer, filter=args.filter, scan_topics=args.scan_topics,
                         frame=args.frame, extrinsics=args.extrinsic, deskew=not args.no_deskew, topics=topics,
                         lidar=lidar_preset(args.lidar_noise) if args.lidar_noise else None, timeout=args.timeout)
-        print(f"detect: DDS domain {node.node.domain}, {args.localizer} on {', '.join(args.scan_topics)} -> "
-              f"{args.pose_topic} (Ctrl-C ends)", flush=True)
-        summary = node.spin()
+        summary = node.spin(ready=lambda: print(
+            f"detect: DDS domain {node.node.domain}, {args.localizer} on {', '.join(args.scan_topics)} -> "
+            f"{args.pose_topic} (Ctrl-C ends)", flush=True))
         print(f"detect: {summary['scans']} merged scans, {summary['estimates']} estimates; latency "
               f"{summary['latency_ms_median']:.2f} ms median, {summary['latency_ms_p95']:.2f} ms p95")
         return 0

@@ -85,11 +85,12 @@ class Detector:
         self.latencies_ms: list[float] = []
         self._recent: deque[float] = deque(maxlen=10)  # monotonic times of the last merged scans
 
-    def spin(self, stop: Callable[[], bool] = lambda: False) -> dict:
-        """Handle messages until ``stop()`` (or KeyboardInterrupt, which ends it the same way); returns
-        the summary: counts and the latency median and p95 (ms)."""
+    def spin(self, stop: Callable[[], bool] = lambda: False, ready: Callable[[], None] = lambda: None) -> dict:
+        """Call ``ready()``, then handle messages until ``stop()`` (or KeyboardInterrupt, which ends it
+        the same way, from ``ready()`` on); returns the summary: counts and the latency median and p95 (ms)."""
         started = time.monotonic()
         try:
+            ready()
             while not stop():
                 batch = self.node.take(0.1)
                 arrival = time.perf_counter()
