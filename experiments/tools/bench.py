@@ -4,7 +4,9 @@ installed: ``pip install highway-env``), so numbers from a loaded machine stay c
 The scan-observation cases run the default lidars (instantaneous scans) and the "paper" sensor
 profile (rotating units with per-beam timing and every sensor effect on, `dock_env.lidar_presets`).
 The command line's start-up (`cli_startup`) is timed as whole processes, ``cartdock --help`` and an
-argument error beside ``python -c pass``, the interpreter's own start-up in the same run."""
+argument error beside ``python -c pass``, the interpreter's own start-up in the same run. With the
+``dds`` extra, the live detector's latency (`experiments.ros.latency`: scan arrival to pose
+publication at about 1,600 points) beside the localizer's own time on the same scans."""
 
 from __future__ import annotations
 
@@ -114,6 +116,10 @@ def run_bench(out: str | Path, quick: bool = False) -> dict:
         from localizers.bench import bench_localizers
 
         results["localizer_ms_per_scan"] = bench_localizers(repeats=20 if quick else 200)
+    if all(importlib.util.find_spec(name) is not None for name in ("cyclonedds", "rosbags")):
+        from experiments.ros.latency import bench_detect_latency
+
+        results["ros_detect_latency"] = bench_detect_latency(episodes=1 if quick else 3)
     write_json(Path(out) / "bench.json", manifest(quick=quick, **results))
     return results
 
@@ -134,5 +140,9 @@ def format_bench(results: dict) -> str:
         from localizers.bench import format_table
 
         lines.append(format_table(results["localizer_ms_per_scan"]))
+    if "ros_detect_latency" in results:
+        from experiments.ros.latency import format_latency
+
+        lines.append(format_latency(results["ros_detect_latency"]))
     return "\n".join(lines)
 
