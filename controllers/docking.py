@@ -192,9 +192,10 @@ class DockingBehaviour:
         return self
 
     def reset(self) -> None:
-        self.state, self.failure_reason, self.time = DETECT, "", 0.0
+        self.state, self.failure_reason = DETECT, ""
         self.attempts: list[Attempt] = []
-        self._since = 0.0  # sim time the current state began
+        self._step = 0  # predict calls (control steps) so far
+        self._since = 0  # the step the current state began on
         self._travel = 0.0  # m of odometry since the approach began
         self._first_step = True
         self._belief = belief.BeliefStage(None, self.params.external_detection_timeout)
@@ -226,16 +227,23 @@ class DockingBehaviour:
         self._belief.update(belief.measurement(obs), obs[5], obs[6], self.binding.dt, belief.measurement_age(obs))
         self._travel += abs(float(obs[5])) * self.binding.dt
         v, omega = self._command(obs)
-        self.time += self.binding.dt
+        self._step += 1
         action = np.array([v / self.binding.v_max, omega / self.binding.omega_max])
         return np.clip(action, -1.0, 1.0).astype(np.float32), state
 
+    @property
+    def time(self) -> float:
+        """Sim s of the observation the next ``predict`` call is given (0 at the first)."""
+        return self._step * self.binding.dt if self.binding is not None else 0.0
+
     # ------------------------------------------------------------------ states
     def _enter(self, state: str) -> None:
-        self.state, self._since = state, self.time
+        self.state, self._since = state, self._step
 
     def _elapsed(self) -> float:
-        return self.time - self._since + 1e-9
+        """Sim s since the current state began (whole control steps)."""
+        assert self.binding is not None
+        return (self._step - self._since) * self.binding.dt
 
     def _fail(self, reason: str) -> tuple[float, float]:
         self.failure_reason = reason
@@ -243,20 +251,23 @@ class DockingBehaviour:
         return 0.0, 0.0
 
     def _command(self, obs: np.ndarray) -> tuple[float, float]:
-        """This step's (v, omega) in m/s and rad/s; a state entered on this step acts on it at once."""
+        """This step's (v, omega) in m/s and rad/s; a state entered on this step (detect once at the
+        staging pose, approach once detected) acts on it at once."""
         p = self.params
+        if self.state in (BACK_OUT, UNDOCK):
+            v, omega = self._reverse()
+            if self.state != DETECT:
+                return v, omega
         if self.state == DETECT:
             if self._belief.fresh:
                 self._enter(APPROACH)
                 self._travel, self._first_step = 0.0, True
-            elif self._elapsed() > p.initial_perception_timeout:
+            elif self._elapsed() >= p.initial_perception_timeout:
                 return self._fail("dock_not_detected")
             else:
                 return 0.0, 0.0
         if self.state == APPROACH:
             return self._approach(obs)
-        if self.state in (BACK_OUT, UNDOCK):
-            return self._reverse()
         return 0.0, 0.0
 
     def _approach(self, obs: np.ndarray) -> tuple[float, float]:
@@ -272,7 +283,7 @@ class DockingBehaviour:
         if stopped:
             self._end_attempt(self._verify())
             return 0.0, 0.0
-        if self._elapsed() > p.dock_approach_timeout:
+        if self._elapsed() >= p.dock_approach_timeout:
             self._end_attempt("approach_timeout")
             return 0.0, 0.0
         return v, omega
@@ -294,7 +305,8 @@ class DockingBehaviour:
         return "" if within else "out_of_tolerance"
 
     def _end_attempt(self, reason: str) -> None:
-        start = self._since
+        assert self.binding is not None
+        start = self._since * self.binding.dt
         pose = self._robot_in_stop()
         self.attempts.append(Attempt(start, self.time, pose if pose is not None else (math.nan,) * 3, reason))
         if not reason:
@@ -307,7 +319,7 @@ class DockingBehaviour:
     def _reverse(self) -> tuple[float, float]:
         p = self.params
         undocking = self.state == UNDOCK
-        if self._elapsed() > p.dock_approach_timeout:
+        if self._elapsed() >= p.dock_approach_timeout:
             return self._fail("undock_timeout" if undocking else "back_out_timeout")
         pose = self._robot_in_stop()
         if pose is None:  # never happens after an approach began (it needs an estimate); kept safe
