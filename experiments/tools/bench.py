@@ -2,7 +2,8 @@
 measured in the same process (Gymnasium's CartPole-v1, and highway-env's parking-v0 when it is
 installed: ``pip install highway-env``), so numbers from a loaded machine stay comparable.
 The scan-observation cases run the default lidars (instantaneous scans) and the "paper" sensor
-profile (rotating units with per-beam timing and every sensor effect on, `dock_env.lidar_presets`).
+profile (rotating units with per-beam timing and every sensor effect on, `dock_env.lidar_presets`);
+"estimate+gr, prior" is GR given the stage's navigation and tracked prior (``prior=True``).
 The command line's start-up (`cli_startup`) is timed as whole processes, ``cartdock --help`` and an
 argument error beside ``python -c pass``, the interpreter's own start-up in the same run. With the
 ``dds`` extra, the live detector's latency (`experiments.ros.latency`: scan arrival to pose
@@ -29,6 +30,7 @@ ENV_CASES: dict[str, dict] = {
     "scan": {"observation": "scan", "localizer": None},
     "scan, paper sensors": {"observation": "scan", "localizer": None, "lidar": sensor_profile("paper")},
     "estimate+gr": {"observation": "estimate", "localizer": "gr"},
+    "estimate+gr, prior": {"observation": "estimate", "localizer": "gr", "prior": True},
     "estimate+cl": {"observation": "estimate", "localizer": "cl"},
 }
 

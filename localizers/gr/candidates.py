@@ -26,22 +26,28 @@ prior, the expected pin pose mu in R with covariance Sigma (`dock_env.localizati
      segments come from a second Hough pass tuned for them (`GRParams.leg_*`).
 2. Pre-gate and merge: refinement moves a candidate mostly along the rails (the faithful far ends
    are its weak coordinate, and a ``line`` candidate has no along evidence of its own), so a seed
-   is refined only if min_s d^2(s) <= g, the gate below; with W = Sigma^-1 that minimum is
+   is a candidate only if min_s d^2(s) <= g, the gate below; with W = Sigma^-1 that minimum is
    r^T W r - (a^T W r)^2 / (a^T W a). Seeds that refinement cannot tell apart (within ``band``
    sideways, ``MERGE_YAW`` in yaw and ``MERGE_ALONG`` along the rails of an earlier seed, in the
-   order pair, short_pair, legs, line) are refined once.
-3. Refinement (`localizers.gr.refine`), twice: first with the band ``coarse_band`` times wider, so
-   that a seed a few centimetres or degrees off (a ``legs`` candidate whose faces are partly hidden)
-   still collects its rails, then with the normal band from that result. A candidate whose rails
-   have no points is dropped. Without refinement (the paper's GR) only ``pair`` candidates exist.
-4. Gate: d^2 = r^T Sigma^-1 r <= g = F^-1_chi2(3)(p), 16.27 at p = 0.999 (``gate_probability``):
-   r = (x, y, wrap(yaw)) - mu of the refined pose; the true cart fails it in a fraction 1 - p of
-   scans when the prior is consistent.
-5. Score: ``inliers``, the number of scan points within ``band`` of the two rails' solids (long
-   sections and legs, `cart_boxes`) at the candidate pose. The estimate is the candidate with the
-   most inliers among those that pass the gate, ties broken by the smaller d^2; when none passes
-   there is no estimate (None), because a cart the prior rules out is the wrong cart more often
-   than the prior is wrong.
+   order pair, short_pair, legs, line) become one candidate, the first of them.
+3. Score: ``inliers``, the number of scan points within a band of the two rails' solids (long
+   sections and legs, `cart_boxes`) at the candidate's unrefined pose. The band is the first
+   refinement's (``coarse_band`` times ``band``), so that a seed a few centimetres or degrees off
+   (a ``legs`` candidate whose faces are partly hidden, a ``line`` candidate placed along the rails
+   by the prior) still counts the points refinement will collect; without refinement, where the
+   ``pair`` fits are the poses estimated, it is ``band``.
+4. Refine the best, then gate it (`ranked`): in the order of most inliers, ties broken by the
+   smaller along-free d^2 of step 2, each candidate is refined (`localizers.gr.refine`) twice:
+   first with the band ``coarse_band`` times wider, so that a seed off by a few centimetres still
+   collects its rails, then with the normal band from that result. The estimate is the first whose
+   rails have points and whose refined pose passes the gate d^2 = r^T Sigma^-1 r <= g =
+   F^-1_chi2(3)(p), 16.27 at p = 0.999 (``gate_probability``), r = (x, y, wrap(yaw)) - mu: the true
+   cart fails it in a fraction 1 - p of scans when the prior is consistent. A candidate whose rails
+   have no points is dropped; one that fails the gate is kept, refined, with its d^2. When none
+   passes there is no estimate (None), because a cart the prior rules out is the wrong
+   cart more often than the prior is wrong. Mostly the first candidate is the estimate, so a scan
+   costs one refinement whatever number of candidates it holds. Without refinement (the paper's GR)
+   only ``pair`` candidates exist, and each is gated at its own pose.
 """
 
 from __future__ import annotations
@@ -86,9 +92,10 @@ class Seeds:
 
 @dataclass(frozen=True, eq=False)
 class Candidate:
-    """One candidate cart: its pin pose in R, the seed it was refined from (pose, source, line
-    indices) and how many seeds merged into it, its covariance and refinement info (refined only),
-    inliers and d^2."""
+    """One candidate cart: its pin pose in R (the seed's until it is refined), the seed (pose, source,
+    line indices) and how many seeds merged into it, its covariance and refinement info (refined
+    only), its inliers (step 3, at the seed) and d^2 (of the refined pose; unrefined: the along-free
+    d^2 of step 2)."""
 
     pose: Pose2D
     seed: Pose2D
@@ -99,11 +106,13 @@ class Candidate:
     info: dict = field(default_factory=dict)
     inliers: int = 0
     d2: float = math.inf
+    refined: bool = False
 
     def summary(self, gate: float) -> dict:
         """The candidate as a plain dict for ``debug["candidates"]``."""
         return {"pose": self.pose, "seed": self.seed, "source": self.source, "lines": self.lines,
-                "merged": self.merged, "inliers": self.inliers, "d2": self.d2, "passed": self.d2 <= gate}
+                "merged": self.merged, "inliers": self.inliers, "d2": self.d2, "refined": self.refined,
+                "passed": self.d2 <= gate}
 
 
 def residuals(poses: np.ndarray, prior: PosePrior) -> np.ndarray:
@@ -236,7 +245,7 @@ def template_inliers(points: np.ndarray, poses: list[Pose2D], cart: CartSpec, ba
     return _count_inside(points, centres, cart_boxes(cart), band)
 
 
-def select(candidates: list[Candidate], gate: float) -> Candidate | None:
-    """The candidate with the most inliers among those with d^2 <= ``gate``, then the smallest d^2."""
-    passing = [c for c in candidates if c.d2 <= gate]
-    return max(passing, key=lambda c: (c.inliers, -c.d2)) if passing else None
+def ranked(candidates: list[Candidate]) -> list[int]:
+    """Indices of ``candidates`` in the order they are refined and gated (step 4): most inliers first,
+    then the smallest d^2."""
+    return sorted(range(len(candidates)), key=lambda k: (-candidates[k].inliers, candidates[k].d2))

@@ -27,7 +27,7 @@ from localizers.gr.candidates import (
     line_seeds,
     merge,
     min_along_d2,
-    select,
+    ranked,
     short_pair_seeds,
     template_inliers,
 )
@@ -162,10 +162,11 @@ class GRLocalizer:
 
     With a prior (`localizers.gr.candidates`): ``lines`` and ``kept`` as above, ``segments`` the
     short-segment pass's lines, ``candidates`` one dict per candidate (``pose``, ``seed`` its
-    unrefined pose, ``source``, ``lines``, ``merged``, ``inliers``, ``d2``, ``passed``),
+    unrefined pose, ``source``, ``lines``, ``merged``, ``inliers``, ``d2``, ``refined``,
+    ``passed``; only those tried before the estimate are refined, the rest keep their seed),
     ``chosen`` the index of the estimate among them, ``source`` its source, ``gate`` the d^2
     threshold, ``prior``, and ``refine`` when refining. When no candidate passes the gate the
-    estimate is None; `candidates` returns the list to look at.
+    estimate is None; `candidates` returns the unrefined list to look at.
     """
 
     name = "gr"
@@ -179,6 +180,7 @@ class GRLocalizer:
         self.refine_config = RefineConfig(p.band, p.mouth_window, p.mouth_search, p.min_leg_points,
                                           p.gap_max * self.cart.rail_length, beam_model(p.lidar or LidarSpec()))
         self.coarse_refine_config = dataclasses.replace(self.refine_config, band=p.coarse_band * p.band)
+        self.score_band = p.coarse_band * p.band if p.refine else p.band  # candidates' inliers at their seeds
         self.prior_config, self.leg_config = prior_configs(self.cart, p)
         self.gate = float(chi2.ppf(p.gate_probability, 3))
 
@@ -249,8 +251,8 @@ class GRLocalizer:
         return {"lines": lines, "kept": kept}
 
     def candidates(self, points, prior: PosePrior) -> list[Candidate]:
-        """Every candidate cart in ``points`` that passes the pre-gate of ``prior``, refined and scored
-        (`localizers.gr.candidates`); what `estimate` chooses from."""
+        """Every candidate cart in ``points`` that passes the pre-gate of ``prior``, unrefined and scored
+        (`localizers.gr.candidates`, steps 1-3): what `estimate` refines, best first, until one passes."""
         if not isinstance(prior, PosePrior):
             raise ValueError(f"prior must be a PosePrior, got {type(prior).__name__}")
         p = self.params
@@ -278,38 +280,46 @@ class GRLocalizer:
         fitted = [(k, fit) for k, fit in enumerate(fits) if fit is not None]
         return Seeds.of("pair", [fit[0].as_array() for _, fit in fitted], act.sides[[k for k, _ in fitted]])
 
-    def _refined(self, pts: np.ndarray, pose: Pose2D):
-        """(pose, covariance, info) of the two-pass refinement of a seed, or None without rail points."""
-        first = refine(pts, pose, self.cart, self.coarse_refine_config)
-        return None if first is None else refine(pts, first[0], self.cart, self.refine_config)
-
-    def _candidate(self, pts: np.ndarray, seeds: Seeds, k: int, merged: int) -> Candidate | None:
-        """Seed ``k`` as a candidate (refined when the variant refines), or None if its rails have no points."""
-        pose, source, lines = seeds.pose(k), seeds.sources[k], seeds.lines[k]
-        if not self.params.refine:
-            return Candidate(pose, pose, source, lines, merged)
-        refined = self._refined(pts, pose)
-        return None if refined is None else Candidate(refined[0], pose, source, lines, merged, *refined[1:])
-
     def _candidates(self, pts: np.ndarray, prior: PosePrior) -> tuple[list[Candidate], dict]:
+        """The merged seeds that pass the pre-gate, unrefined, with their inliers and along-free d^2, and
+        the line debug."""
         seeds, debug = self._seeds(pts, prior)
-        passed = np.flatnonzero(min_along_d2(seeds.poses, prior) <= self.gate)
-        heads = merge(seeds.poses[passed], self.params.band)
-        made = [self._candidate(pts, seeds, int(passed[k]), int(np.count_nonzero(heads == k)))
-                for k in np.unique(heads)]
-        found = [c for c in made if c is not None]
-        inliers = template_inliers(pts, [c.pose for c in found], self.cart, self.params.band)
-        scored = [dataclasses.replace(c, inliers=int(n), d2=prior.mahalanobis2(c.pose))
-                  for c, n in zip(found, inliers, strict=True)]
-        return scored, debug
+        d2 = min_along_d2(seeds.poses, prior)
+        passed = np.flatnonzero(d2 <= self.gate)
+        heads, merged = np.unique(merge(seeds.poses[passed], self.params.band), return_counts=True)
+        firsts = [int(k) for k in passed[heads]]
+        poses = [seeds.pose(k) for k in firsts]
+        inliers = template_inliers(pts, poses, self.cart, self.score_band)
+        return [Candidate(pose, pose, seeds.sources[k], seeds.lines[k], int(m), inliers=int(n), d2=float(d2[k]))
+                for k, m, pose, n in zip(firsts, merged, poses, inliers, strict=True)], debug
+
+    def _final(self, pts: np.ndarray, candidate: Candidate, prior: PosePrior) -> Candidate | None:
+        """``candidate`` as an estimate would be: refined twice (coarse band, then the normal band from
+        that result) when the variant refines, with the d^2 of its pose; None if its rails have no points."""
+        if not self.params.refine:
+            return dataclasses.replace(candidate, d2=prior.mahalanobis2(candidate.pose))
+        first = refine(pts, candidate.seed, self.cart, self.coarse_refine_config)
+        second = None if first is None else refine(pts, first[0], self.cart, self.refine_config)
+        if second is None:
+            return None
+        pose, covariance, info = second
+        return dataclasses.replace(candidate, pose=pose, covariance=covariance, info=info,
+                                   d2=prior.mahalanobis2(pose), refined=True)
 
     def _estimate_with_prior(self, pts: np.ndarray, prior: PosePrior) -> CartEstimate | None:
         candidates, debug = self._candidates(pts, prior)
-        chosen = select(candidates, self.gate)
+        tried: dict[int, Candidate | None] = {}
+        chosen = None
+        for k in ranked(candidates):
+            final = tried[k] = self._final(pts, candidates[k], prior)
+            if final is not None and final.d2 <= self.gate:
+                chosen = final
+                break
         if chosen is None:
             return None
+        shown = [c for c in (tried.get(k, c) for k, c in enumerate(candidates)) if c is not None]
         debug.update({"variant": self._variant, "prior": prior, "gate": self.gate,
-                      "candidates": [c.summary(self.gate) for c in candidates], "chosen": candidates.index(chosen),
+                      "candidates": [c.summary(self.gate) for c in shown], "chosen": shown.index(chosen),
                       "source": chosen.source})
         if chosen.info:
             debug["refine"] = chosen.info
