@@ -45,7 +45,7 @@ BUILT_IN = {
                      "raw vs EKF/UKF-filtered estimates, paper protocol and a harder set"),
     "realism": _Lazy("experiments.studies.realism_study:RealismStudy",
                      "each sensing and timing effect alone and all together, for GR, the paper's GR and CL with "
-                     "raw, EKF, UKF and scale-UKF beliefs, with and without de-skew"),
+                     "raw, EKF, UKF and scale-UKF beliefs and the graceful law, with and without de-skew"),
     "sensitivity": _Lazy("experiments.studies.sensitivity.command:SensitivityStudy",
                          "each sensor, geometry and timing assumption alone, then two jointly: where the paper's "
                          "GR/CL numbers hold"),
@@ -53,9 +53,9 @@ BUILT_IN = {
                    "a grid of start offsets, distances, scenarios and methods: the docking envelope"),
     "robustness": _Lazy("experiments.studies.robustness.study:RobustnessStudy",
                         "the robustness suite: families of hard trials beyond the paper's protocol x GR/PID, "
-                        "GR/PID+EKF, GR/PPO, CL/PID; table, figure, report"),
+                        "GR/PID+EKF, GR/graceful, GR/PPO, CL/PID; table, figure, report"),
     "learned": _Lazy("experiments.studies.learned.command:LearnedStudy",
-                     "learned policies (estimate or scan) vs PID (raw, EKF) on the paper, hard, worn and "
+                     "learned policies (estimate or scan) vs PID (raw, EKF) and graceful on the paper, hard, worn and "
                      "robustness sets"),
     "certify": _Lazy("experiments.studies.certify:CertifyStudy", "ASTM F3499-21 success-run test: n docks in a row"),
     "docking": _Lazy("experiments.studies.docking:DockingStudy", "the docking behaviour with retries off and on: paper "

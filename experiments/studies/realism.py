@@ -36,7 +36,7 @@ from experiments.runner.conditions import build_trials
 from experiments.runner.spec import TrialSpec
 
 REALISM_LOCALIZERS = ("gr", "gr_faithful", "cl")
-REALISM_CONTROLLERS = ("pid", "pid+ekf", "pid+ukf", "pid+ukf_scale")
+REALISM_CONTROLLERS = ("pid", "pid+ekf", "pid+ukf", "pid+ukf_scale", "graceful")
 #: The profiles with rotating scans: the only ones where de-skew changes what the localizer sees.
 DESKEW_PROFILES = tuple(p for p in PROFILES if realism_kwargs(p)["lidar"].scan_period > 0)
 QUICK_SCENARIOS = ("SC",)

@@ -22,7 +22,7 @@ REALISM_CSV = "realism.csv"
 class RealismStudy:
     name = "realism"
     summary = ("each sensing and timing effect alone and all together, for GR, the paper's GR and CL with raw, EKF, "
-               "UKF and scale-UKF beliefs, with and without de-skew")
+               "UKF and scale-UKF beliefs and the graceful law, with and without de-skew")
     outputs = (*PART_OUTPUTS,
                Output(REALISM_CSV, "success and stop errors per profile, localizer, controller, de-skew"))
 

@@ -54,7 +54,8 @@ def test_ideal_profile_rows_equal_the_paper_protocols_rows(quick_run, tmp_path):
     theirs = pd.read_csv(tmp_path / "trials.csv").set_index("trial_id")
     assert set(theirs.index) <= set(ours.index)
     columns = [c for c in theirs.columns if c != "loc_ms_median"]
-    pd.testing.assert_frame_equal(ours.loc[theirs.index, columns], theirs[columns])
+    pd.testing.assert_frame_equal(ours.loc[theirs.index, columns], theirs[columns],
+                                  check_dtype=False)  # a CSV column of 1.0s reads back as int
     assert (theirs["profile"] == "ideal").all() and not theirs["deskew"].any()
 
 

@@ -20,7 +20,8 @@ if TYPE_CHECKING:  # the heavy modules are imported where used: `cartdock learne
 
 class LearnedStudy:
     name = "learned"
-    summary = "learned policies (estimate or scan) vs PID (raw, EKF) on the paper, hard, worn and robustness sets"
+    summary = ("learned policies (estimate or scan) vs PID (raw, EKF) and graceful on the paper, hard, worn and "
+               "robustness sets")
     outputs = (Output("summary*.json", "success rates, error statistics, ANOVA, wall times"),
                Output("figures*/*.png", "trajectories, error box plots, success rates; figures_learned/learned.png"),
                Output("learned.json", "the learned policy against PID, with each policy's training record"),

@@ -52,7 +52,7 @@ from experiments.analysis.stats import wilson_interval
 from experiments.runner.files import write_atomic
 from experiments.studies.learned import DEFAULT_SETS
 
-BASELINES = ("pid", "pid+ekf")
+BASELINES = ("pid", "pid+ekf", "graceful")
 HARD_SCENARIOS = (*PAPER_SCENARIOS, "random")
 SHIPPED = "shipped"  # the --policy word for the shipped policy
 

@@ -103,7 +103,8 @@ Seeds. Trial k of family F draws its parameters from ``SeedSequence(base_seed, s
 count sees the same trials.
 
 Methods (labels ``LOCALIZER/CONTROLLER[+FILTER]`` as in `experiments.studies.sweep.grid`): ``gr/pid``,
-``gr/pid+ekf``, ``gr/ppo`` (the shipped learned policy, fed GR's estimates) and ``cl/pid``. The
+``gr/pid+ekf``, ``gr/graceful`` (`controllers.graceful`), ``gr/ppo`` (the shipped learned policy, fed GR's
+estimates) and ``cl/pid``. The
 suite runs with the navigation prior (`TrialSpec.prior`): the localization stage hands every
 localizer that takes one (GR and CL both do: ``estimate(points, prior=...)``) the navigation
 stack's expected cart pose, then its own track of it; ``prior=False`` runs the paper's

@@ -14,7 +14,7 @@ from experiments.studies.robustness import DEFAULT_N, METHODS, QUICK_N
 class RobustnessStudy:
     name = "robustness"
     summary = ("the robustness suite: families of hard trials beyond the paper's protocol x GR/PID, GR/PID+EKF, "
-               "GR/PPO, CL/PID; table, figure, report")
+               "GR/graceful, GR/PPO, CL/PID; table, figure, report")
     outputs = (Output("robustness.json", "per family x method success (Wilson 95 %), outcomes, stop errors, targets"),
                Output("robustness.md", "the same tables in Markdown"),
                Output("robustness_failures.csv", "every failed trial, what it drew, its outcome and likely cause"),

@@ -214,7 +214,8 @@ def targets_text(summary: dict) -> list[str]:
     return lines
 
 
-METHOD_STYLE = {"gr/pid": ("#1f77b4", "o"), "gr/pid+ekf": ("#2ca02c", "s"), "gr/ppo": ("#ff7f0e", "D"),
+METHOD_STYLE = {"gr/pid": ("#1f77b4", "o"), "gr/pid+ekf": ("#2ca02c", "s"), "gr/graceful": ("#9467bd", "^"),
+                "gr/ppo": ("#ff7f0e", "D"),
                 "cl/pid": ("#c2185b", "v")}
 
 
