@@ -31,6 +31,8 @@ robustness         robustness.json         success per family and method, pooled
                                            its Wilson interval, median / p95 |x|
 learned,           learned.json            per set and controller: success with its Wilson
 learned-scan                               interval, spread, time to stop, collisions
+docking            docking.json            per set, method and retry setting: success with its
+                                           Wilson interval, attempts, retry cost, failures
 bench              bench.json              env steps/s and localizer ms per scan beside the
                                            references of the same run
 ================== ======================= =====================================================
@@ -54,6 +56,8 @@ MARKER = re.compile(r"(?P<open><!-- table:(?P<name>[A-Za-z0-9_-]+) -->)\n(?P<bod
 SCENARIOS = ("SC", "SW", "DC", "TW")
 ERRORS = (("y_err_mm", "y"), ("x_err_mm", "x"), ("yaw_err_deg", "yaw"))
 REPS_STUDIES = ("paper", "filters", "realism", "sensitivity", "learned")  # the studies with --reps
+# the options a study's stamp names from its manifest's config: (config key, option); lists joined by ','
+CONFIG_FLAGS = {"docking": (("sets", "--sets"), ("methods", "--methods"), ("retries", "--retries"), ("n", "--n"))}
 
 
 # -- helpers ---------------------------------------------------------------------------------------
@@ -238,6 +242,13 @@ def learned_table(folder: Path) -> list[str]:
                    "collisions"], rows) + ["", "Spread: sample sd of the stop errors over the successful trials."]
 
 
+def docking_table(folder: Path) -> list[str]:
+    from experiments.studies.docking import table, targets_text
+
+    s = _json(folder, "docking.json")
+    return [*(f"- {line}" for line in targets_text(s)), "", *_table(*table(s))]
+
+
 def bench_table(folder: Path) -> list[str]:
     s = _json(folder, "bench.json")
     envs = s["env_steps_per_s"]
@@ -267,6 +278,7 @@ TABLES: dict[str, Callable[[Path], list[str]]] = {
     "paper": paper_table, "paper-scenarios": paper_scenarios_table, "filters": filters_table,
     "realism": realism_table, "sensitivity": sensitivity_table, "sweep": sweep_table,
     "robustness": robustness_table, "learned": learned_table, "learned-scan": learned_table, "bench": bench_table,
+    "docking": docking_table,
 }
 
 
@@ -289,6 +301,10 @@ def provenance(folder: Path, study: str) -> dict:
         flags.append("--quick")
     if study in REPS_STUDIES and config.get("reps") not in (None, 3):
         flags.append(f"--reps {config['reps']}")
+    for key, option in CONFIG_FLAGS.get(study, ()):
+        if key in config:
+            value = config[key]
+            flags.append(f"{option} {','.join(map(str, value)) if isinstance(value, list) else value}")
     date = (runs[-1].get("started", "") if runs else "")[:10]
     return {"command": " ".join([f"cartdock {study}", *flags, "--out", _shown(folder)]),
             "commits": [c[:7] for c in commits], "date": date}

@@ -273,12 +273,12 @@ class DockingStudy:
         return docking_trials(**self._settings(options))
 
     def config(self, options: argparse.Namespace) -> dict:
-        """The specs the trials run with; the sets, methods and sizes shape only the trial list."""
+        """The settings (sets, methods, sizes: the docs stamp names them) and the behaviour's defaults."""
         from dataclasses import asdict
 
         from controllers.docking import DockingParams
 
-        return {"base_seed": options.seed, "prior": not options.no_prior, "docking": asdict(DockingParams())}
+        return {**self._settings(options), "quick": options.quick, "docking": asdict(DockingParams())}
 
     def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
         return write_summary(trials, out, timing)
