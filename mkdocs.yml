@@ -60,6 +60,7 @@ nav:
       - Robustness: studies/robustness.md
       - Learned: studies/learned.md
       - Certification: studies/certify.md
+      - Docking with retries: studies/docking.md
   - Training: training.md
   - ROS bags: ros.md
   - Ray: ray.md
