@@ -40,15 +40,17 @@ def run_one(spec: TrialSpec) -> dict:
     env = make_env(spec)
     params = {"path": spec.controller_path} if spec.controller_path else {}
     controller = controllers.make_from_label(spec.controller, **params)
-    start = {"seed": spec.seed, "start_offset": (spec.start_y, spec.start_yaw), "start_distance": spec.start_distance}
+    offset = (spec.start_y, spec.start_yaw)
     docking = None
     if spec.docking:
         from controllers.docking import DockingBehaviour, make_params, run_docking
 
-        docking = run_docking(env, DockingBehaviour(controller, make_params(spec.docking)), **start)
+        docking = run_docking(env, DockingBehaviour(controller, make_params(spec.docking)), seed=spec.seed,
+                              start_offset=offset, start_distance=spec.start_distance)
         result = docking.trial
     else:
-        result = controllers.run_trial(env, controller, **start)
+        result = controllers.run_trial(env, controller, seed=spec.seed, start_offset=offset,
+                                       start_distance=spec.start_distance)
     env.close()
     x_err, y_err, yaw_err = result.stop_errors
     est_err, belief_err = result.estimate_errors, result.belief_errors

@@ -265,7 +265,7 @@ class DockingStudy:
         except ValueError:
             raise ValueError(f"--retries must be comma-separated ints >= 0, got {options.retries!r}") from None
         return {"sets": unique(options.sets or SETS), "methods": unique(options.methods or METHODS),
-                "retries": unique(retries), "reps": 1 if options.quick else options.reps,
+                "retries": list(dict.fromkeys(retries)), "reps": 1 if options.quick else options.reps,
                 "n": 1 if options.quick else options.n, "families": options.families,
                 "base_seed": options.seed, "prior": not options.no_prior, "starts": 1 if options.quick else None}
 
