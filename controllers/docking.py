@@ -246,6 +246,7 @@ class DockingBehaviour:
         return (self._step - self._since) * self.binding.dt
 
     def _fail(self, reason: str) -> tuple[float, float]:
+        assert reason in REASONS, reason
         self.failure_reason = reason
         self._enter(FAILED)
         return 0.0, 0.0
@@ -305,7 +306,7 @@ class DockingBehaviour:
         return "" if within else "out_of_tolerance"
 
     def _end_attempt(self, reason: str) -> None:
-        assert self.binding is not None
+        assert self.binding is not None and (not reason or reason in REASONS), reason
         start = self._since * self.binding.dt
         pose = self._robot_in_stop()
         self.attempts.append(Attempt(start, self.time, pose if pose is not None else (math.nan,) * 3, reason))
@@ -322,8 +323,7 @@ class DockingBehaviour:
         if self._elapsed() >= p.dock_approach_timeout:
             return self._fail("undock_timeout" if undocking else "back_out_timeout")
         pose = self._robot_in_stop()
-        if pose is None:  # never happens after an approach began (it needs an estimate); kept safe
-            return self._fail("detection_lost")
+        assert pose is not None  # an approach (and so a back-out or an undock) begins on an estimate
         staging = Pose2D(p.staging_x_offset, 0.0, p.staging_yaw_offset)
         in_staging = relative(staging, Pose2D(*pose))
         if abs(in_staging.x) <= p.undock_linear_tolerance and abs(in_staging.yaw) <= p.undock_angular_tolerance:
