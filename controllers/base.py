@@ -14,12 +14,13 @@ in [-1, 1]^2.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
+from controllers.lidar_view import DEFAULT_VIEW, LidarView
 from dock_env.geometry import Pose2D
 
 # the 'estimate' vector's fields by index (`dock_env.env`'s table; est_age only in CartDock-v1)
@@ -87,17 +88,24 @@ def checked_observation(value, space: spaces.Box[np.floating], name: str = "obse
 @dataclass(frozen=True)
 class EnvBinding:
     """The env facts a controller acts on: S lies ``stop_distance`` before the pin, one call every
-    ``dt`` s, actions in [-1, 1] scaled by ``v_max`` (m/s) and ``omega_max`` (rad/s)."""
+    ``dt`` s, actions in [-1, 1] scaled by ``v_max`` (m/s) and ``omega_max`` (rad/s); ``view``: where
+    the env's lidars and the cart's mouth are (the far-end filter reads it)."""
 
     stop_distance: float
     dt: float
     v_max: float
     omega_max: float
+    view: LidarView = DEFAULT_VIEW
 
     @classmethod
     def of(cls, env) -> EnvBinding:
-        """The binding of a CartDock env (any wrapper of one)."""
-        return cls.from_specs(env.unwrapped.task, env.unwrapped.robot)
+        """The binding of a CartDock env (any wrapper of one; an env without cart and lidar specs, such
+        as a training curriculum of several, gets the default specs' view)."""
+        base = env.unwrapped
+        binding = cls.from_specs(base.task, base.robot)
+        if hasattr(base, "cart") and hasattr(base, "lidar_spec"):
+            binding = replace(binding, view=LidarView.of(base.cart, base.lidar_spec))
+        return binding
 
     @classmethod
     def from_specs(cls, task, robot) -> EnvBinding:
@@ -207,7 +215,9 @@ class BeliefController(BatchedController):
     def _new_slot(self) -> Any:
         from controllers.belief import BeliefStage
 
-        return self.episode(BeliefStage(self.filter_name, self.params.estimate_timeout, **self._filter_params))
+        view = self.binding.view if self.binding is not None else None
+        return self.episode(BeliefStage(self.filter_name, self.params.estimate_timeout, view=view,
+                                        **self._filter_params))
 
     @property
     def phase(self) -> str:

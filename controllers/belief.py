@@ -17,7 +17,8 @@ from collections import deque
 
 import numpy as np
 
-from controllers.filters import make_filter
+from controllers.filter_registry import make_filter
+from controllers.lidar_view import LidarView
 from dock_env.geometry import wrap_angle
 from dock_env.robot import odometry_displacement
 
@@ -78,12 +79,13 @@ class BeliefStage:
 
     HISTORY = 2.0  # s of odometry kept
 
-    def __init__(self, filter: str | None = None, lost_after: float = 1.0, **filter_params):
+    def __init__(self, filter: str | None = None, lost_after: float = 1.0, view: LidarView | None = None,
+                 **filter_params):
         if not (isinstance(lost_after, int | float) and math.isfinite(lost_after) and lost_after > 0):
             raise ValueError(f"BeliefStage.lost_after must be a number > 0, got {lost_after!r}")
         filter = None if filter == RAW else filter
         self.filter_name, self.lost_after = filter, float(lost_after)
-        self.filter = None if filter is None else make_filter(filter, **filter_params)
+        self.filter = None if filter is None else make_filter(filter, view=view, **filter_params)
         self.pose: Pose | None = None
         self.fresh = False
         self._misses = 0

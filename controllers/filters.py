@@ -121,7 +121,6 @@ from dock_env.localization import CartEstimate
 from dock_env.robot import odometry_displacement
 from dock_env.validation import bounded, build, validate
 
-FILTERS = ("ekf", "ukf", "ekf_scale", "ukf_scale")
 _EIG_FLOOR = 1e-12  # m^2 / rad^2: the smallest variance P may hold (1 micrometre, 1 microradian)
 
 
@@ -592,15 +591,3 @@ class ScaleUKF(_OdometryGainState, PoseUKF):
     """UKF of C in R and the odometry gain: sigma points through the bilinear model (module docstring)."""
 
     params_class = ScaleUKFParams
-
-
-_REGISTRY: dict[str, type[PoseFilter]] = {"ekf": PoseEKF, "ukf": PoseUKF, "ekf_scale": ScaleEKF,
-                                          "ukf_scale": ScaleUKF}
-
-
-def make_filter(name: str, **params) -> PoseFilter:
-    """A new filter by name (`FILTERS`); params override the fields of its params class
-    (`PoseFilterParams`, `UKFParams`, `ScaleFilterParams`, `ScaleUKFParams`)."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown filter {name!r}; valid: {', '.join(FILTERS)}")
-    return _REGISTRY[name](**params)

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, cast
 
 from controllers.belief import RAW
-from controllers.filters import FILTERS
+from controllers.filter_registry import FILTERS
 from controllers.graceful import make_graceful
 from controllers.pid import PIDDockingController, PIDParams
 from dock_env.factories import ParamsFactory, Registry

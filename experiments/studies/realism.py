@@ -3,8 +3,10 @@ and what the belief filters and de-skew recover.
 
 Every profile of `dock_env.realism` (each effect alone, and all together as ``paper``) on the paper
 protocol (4 scenarios x 3 starts x 3 repetitions), for GR, the paper's GR (``gr_faithful``) and CL,
-each with PID on the raw estimates, on the EKF, the UKF and the UKF with the odometry-gain state
-(`controllers.filters`). Profiles whose lidars rotate (`DESKEW_PROFILES`) run with and without
+each with PID on the raw estimates, on the EKF, the UKF, the UKF with the odometry-gain state
+(`controllers.filters`) and the far-end bias EKF (`controllers.far_end_filter`), and with the
+graceful control law. GR's trials run again with the navigation prior (``prior=True``; the table
+names them ``gr+prior``). Profiles whose lidars rotate (`DESKEW_PROFILES`) run with and without
 de-skew; for the others de-skew changes nothing and is not run. Seeds do not depend on the
 profile, so every profile replays the same scenes, starts and noise draws: the comparison is paired,
 and the ``ideal`` trials are the paper study's trials.
@@ -13,13 +15,16 @@ Per profile variant (``ideal``, ..., ``skew-deskew``, ``paper-deskew``) the stud
 statistics as ``summary_profile-<variant>.json`` (the prefix keeps the ``paper`` profile apart from
 the paper condition's ``summary.json``); `realism_table` reduces the trials to one row per
 (profile, de-skew, localizer, controller): success, and the largest |x|, |y|, |yaw| at the stop over
-the docked trials (the paper's +- bound; none when no trial docked). The study's options and report
-are `experiments.studies.realism_study`.
+the docked trials (the paper's +- bound; none when no trial docked); `experiments.studies.estimators`
+compares the estimators on GR's trials. The study's options and report are
+`experiments.studies.realism_study`.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +38,13 @@ from dock_env.realism import PROFILES, realism_kwargs
 from experiments.analysis.outcomes import outcome_table
 from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
 from experiments.runner.conditions import build_trials
-from experiments.runner.spec import TrialSpec
+from experiments.runner.spec import TrialSpec, check_choices
 
 REALISM_LOCALIZERS = ("gr", "gr_faithful", "cl")
-REALISM_CONTROLLERS = ("pid", "pid+ekf", "pid+ukf", "pid+ukf_scale", "graceful")
+REALISM_CONTROLLERS = ("pid", "pid+ekf", "pid+ukf", "pid+ukf_scale", "pid+ekf_far_end", "graceful")
+#: The localizers whose trials run a second time with the navigation prior (GR's estimate takes one).
+PRIOR_LOCALIZERS = ("gr",)
+PRIOR_SUFFIX = "+prior"  # the localizer's name in the realism table for its trials with the prior
 #: The profiles with rotating scans: the only ones where de-skew changes what the localizer sees.
 DESKEW_PROFILES = tuple(p for p in PROFILES if realism_kwargs(p)["lidar"].scan_period > 0)
 QUICK_SCENARIOS = ("SC",)
@@ -59,18 +67,26 @@ def variants() -> list[tuple[str, bool]]:
     return [(p, d) for p in PROFILES for d in ((False, True) if p in DESKEW_PROFILES else (False,))]
 
 
-def realism_trials(reps: int = 3, base_seed: int = 0, quick: bool = False) -> list[TrialSpec]:
-    """Every variant x localizer x controller on the paper protocol (``quick``: SC only, one start,
-    one repetition: a smoke test)."""
+def realism_trials(reps: int = 3, base_seed: int = 0, quick: bool = False, profiles: Sequence[str] = PROFILES,
+                   localizers: Sequence[str] = REALISM_LOCALIZERS,
+                   controllers: Sequence[str] = REALISM_CONTROLLERS) -> list[TrialSpec]:
+    """Every variant of ``profiles`` x localizer x controller on the paper protocol, and the trials of
+    `PRIOR_LOCALIZERS` again with the navigation prior (``quick``: SC only, one start, one repetition:
+    a smoke test). The prior leaves the seeds as they are: both arms face the same draws."""
+    check_choices("realism profile", profiles, PROFILES)
     scenarios: dict[str, Any] = {"scenarios": QUICK_SCENARIOS} if quick else {}
-    return [spec for profile, deskew in variants()
-            for spec in build_trials(localizers=REALISM_LOCALIZERS, controllers_=REALISM_CONTROLLERS,
-                                     reps=1 if quick else reps, base_seed=base_seed, starts=1 if quick else None,
-                                     profile=profile, deskew=deskew, **scenarios)]
+    specs = [spec for profile, deskew in variants() if profile in profiles
+             for spec in build_trials(localizers=localizers, controllers_=controllers,
+                                      reps=1 if quick else reps, base_seed=base_seed, starts=1 if quick else None,
+                                      profile=profile, deskew=deskew, **scenarios)]
+    return specs + [replace(spec, prior=True) for spec in specs if spec.localizer in PRIOR_LOCALIZERS]
 
 
 def split_variants(trials: pd.DataFrame) -> dict[str, pd.DataFrame]:
-    """``{"profile-<variant>": rows}`` of a trials table, in `variants` order (run_study's ``split``)."""
+    """``{"profile-<variant>": rows}`` of a trials table's prior-free trials, in `variants` order
+    (run_study's ``split``: each variant's statistics are the paper's, which has no prior)."""
+    if "prior" in trials.columns:
+        trials = trials[~trials["prior"].astype(bool)]
     names = "profile-" + trials["profile"].astype(str).where(~trials["deskew"].astype(bool),
                                                              trials["profile"] + "-deskew")
     order = ["profile-" + variant(p, d) for p, d in variants()]
@@ -78,13 +94,17 @@ def split_variants(trials: pd.DataFrame) -> dict[str, pd.DataFrame]:
 
 
 def realism_table(trials: pd.DataFrame) -> pd.DataFrame:
-    """One row per (profile, deskew, localizer, controller) with the measures of the module docstring."""
+    """One row per (profile, deskew, localizer, controller) with the measures of the module docstring; a
+    localizer's trials with the prior count as the localizer ``NAME+prior`` (a table without a
+    ``prior`` column predates the prior: its trials are prior-free)."""
+    with_prior = trials["prior"].astype(bool) if "prior" in trials.columns else False
+    trials = trials.assign(localizer=trials["localizer"].where(~with_prior, trials["localizer"] + PRIOR_SUFFIX))
     table = outcome_table(trials, ["profile", "deskew", "localizer", "controller"])[TABLE_COLUMNS]
     table = table.assign(deskew=table["deskew"].astype(bool))
     order = {name: k for k, name in enumerate(variant(p, d) for p, d in variants())}
     keys = [order.get(variant(p, d), len(order)) for p, d in zip(table["profile"], table["deskew"], strict=True)]
-    loc = [REALISM_LOCALIZERS.index(v) if v in REALISM_LOCALIZERS else len(REALISM_LOCALIZERS)
-           for v in table["localizer"]]
+    names = (*REALISM_LOCALIZERS, *(name + PRIOR_SUFFIX for name in PRIOR_LOCALIZERS))
+    loc = [names.index(v) if v in names else len(names) for v in table["localizer"]]
     ctrl = [REALISM_CONTROLLERS.index(v) if v in REALISM_CONTROLLERS else len(REALISM_CONTROLLERS)
             for v in table["controller"]]
     return table.assign(_v=keys, _l=loc, _c=ctrl).sort_values(["_v", "_l", "_c"]).drop(

@@ -17,6 +17,8 @@ if TYPE_CHECKING:  # the heavy modules are imported where used: `cartdock realis
     from experiments.runner.spec import TrialSpec
 
 REALISM_CSV = "realism.csv"
+ESTIMATORS_CSV = "estimators.csv"
+ESTIMATORS_FIGURE = "figures/estimators.png"
 
 
 class RealismStudy:
@@ -24,35 +26,64 @@ class RealismStudy:
     summary = ("each sensing and timing effect alone and all together, for GR, the paper's GR and CL with raw, EKF, "
                "UKF and scale-UKF beliefs and the graceful law, with and without de-skew")
     outputs = (*PART_OUTPUTS,
-               Output(REALISM_CSV, "success and stop errors per profile, localizer, controller, de-skew"))
+               Output(REALISM_CSV, "success and stop errors per profile, localizer, controller, de-skew"),
+               Output(ESTIMATORS_CSV, "what each estimator buys over raw GR, per profile variant, prior-free and "
+                                      "with the prior"),
+               Output(ESTIMATORS_FIGURE, "the estimator comparison in one figure"))
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         add_repetitions(parser)
+        parser.add_argument("--profiles", nargs="+", metavar="PROFILE", default=None,
+                            help="run only these realism profiles (default: every one of dock_env.realism)")
+        parser.add_argument("--localizers", nargs="+", metavar="NAME", default=None,
+                            help="run only these localizers (default: gr gr_faithful cl; gr also with the prior)")
+        parser.add_argument("--controllers", nargs="+", metavar="LABEL", default=None,
+                            help="run only these controllers (default: pid, +ekf, +ukf, +ukf_scale, +ekf_far_end, "
+                                 "graceful)")
 
     def trials(self, options: argparse.Namespace) -> list[TrialSpec]:
         from experiments.studies.realism import realism_trials
 
-        return realism_trials(options.reps, options.seed, options.quick)
+        return realism_trials(options.reps, options.seed, options.quick, **self._selection(options))
+
+    @staticmethod
+    def _selection(options: argparse.Namespace) -> dict:
+        from dock_env.realism import PROFILES
+        from experiments.studies.realism import REALISM_CONTROLLERS, REALISM_LOCALIZERS
+
+        return {"profiles": tuple(options.profiles or PROFILES),
+                "localizers": tuple(options.localizers or REALISM_LOCALIZERS),
+                "controllers": tuple(options.controllers or REALISM_CONTROLLERS)}
 
     def config(self, options: argparse.Namespace) -> dict:
-        from dock_env.realism import PROFILES, realism_kwargs
-        from experiments.studies.realism import DESKEW_PROFILES
+        from dock_env.realism import realism_kwargs
+        from experiments.studies.realism import DESKEW_PROFILES, PRIOR_LOCALIZERS
 
-        return {"reps": options.reps, "base_seed": options.seed, "quick": options.quick,
-                "profiles": {p: realism_kwargs(p) for p in PROFILES}, "deskew_profiles": DESKEW_PROFILES}
+        chosen = self._selection(options)
+        return {"reps": options.reps, "base_seed": options.seed, "quick": options.quick, **chosen,
+                "profile_settings": {p: realism_kwargs(p) for p in chosen["profiles"]},
+                "deskew_profiles": DESKEW_PROFILES, "prior_localizers": PRIOR_LOCALIZERS}
 
     def analyse(self, trials: pd.DataFrame, out: Path, options: argparse.Namespace, timing: dict) -> dict:
         import pandas as pd
 
         from experiments.runner.files import write_atomic
         from experiments.runner.outputs import TRIALS_CSV
+        from experiments.studies.estimators import estimator_table, plot_estimators
         from experiments.studies.parts import summarize_parts
         from experiments.studies.realism import plot_realism, realism_table, split_variants
 
-        summarize_parts(trials, out, method="gr", baseline="cl", timing=timing, split=split_variants, figures=False)
-        table = realism_table(pd.read_csv(out / TRIALS_CSV))
+        saved = pd.read_csv(out / TRIALS_CSV)
+        if {"gr", "cl"} <= set(saved["localizer"]):
+            summarize_parts(trials, out, method="gr", baseline="cl", timing=timing, split=split_variants,
+                            figures=False)
+        table = realism_table(saved)
         write_atomic(out / REALISM_CSV, table.to_csv(index=False, float_format="%.6g"))
         plot_realism(table, out / "figures")
+        if "gr" in set(saved["localizer"]):
+            estimators = estimator_table(saved)
+            write_atomic(out / ESTIMATORS_CSV, estimators.to_csv(index=False, float_format="%.6g"))
+            plot_estimators(estimators, out / ESTIMATORS_FIGURE)
         return {"table": table.to_dict("records")}
 
     def headline(self, summary: dict) -> str:
@@ -74,11 +105,43 @@ class RealismStudy:
         doc.p("Each sensing and timing effect of dock_env.realism alone, and all together (paper), on the paper "
               "protocol: success, and the largest |x|, |y|, |yaw| at the stop over the docked trials (-: none "
               "docked). The statistics of each profile follow in their own sections.")
-        condition_figures(doc, out / "figures", {}, "")
+        condition_figures(doc, out / "figures", {}, "", captions={Path(ESTIMATORS_FIGURE).name: (
+            "Each estimator against raw GR per profile variant, prior-free (top) and with the prior (bottom): "
+            "success with its Wilson 95 % interval, and |x|, |y|, |yaw| at the stop (marker: median; line: up to "
+            "the largest; dashed: the tolerance).")})
         doc.table(["profile", "de-skew", "localizer", "controller", "docked / trials", "max |x| mm", "max |y| mm",
                    "max |yaw| deg"],
                   [[r.profile, "yes" if r.deskew else "no", stats.display_name(r.localizer), r.controller,
                     f"{r.docked}/{r.n}", *(stats.format_number(None if pd.isna(v) else v, d) for v, d in
                                            ((r.max_abs_x_mm, 1), (r.max_abs_y_mm, 2), (r.max_abs_yaw_deg, 2)))]
                    for r in table.itertuples()])
+        if (out / ESTIMATORS_CSV).exists():
+            self._estimator_section(doc, out)
         protocol_sections(doc, out, figures=False)
+
+    @staticmethod
+    def _estimator_section(doc, out: Path) -> None:
+        """What each estimator buys over raw GR (`experiments.studies.estimators`)."""
+        import pandas as pd
+
+        from experiments.analysis import stats
+
+        table = pd.read_csv(out / ESTIMATORS_CSV)
+        doc.h(2, "What the estimators buy over raw GR")
+        doc.p("GR's trials of every profile variant, prior-free and with the navigation prior, each estimator on the "
+              "same seeds as raw GR (pid): success with its Wilson 95 % interval, the median and the largest |x|, "
+              "|y|, |yaw| at the stop over the docked trials, and the trials raw GR docked that the estimator did "
+              "not.")
+
+        def cell(median, largest, digits):
+            if pd.isna(largest):
+                return "-"
+            return f"{stats.format_number(median, digits)} / {stats.format_number(largest, digits)}"
+
+        doc.table(["variant", "prior", "controller", "docked / trials (95 % CI)", "|x| mm median / max",
+                   "|y| mm median / max", "|yaw| deg median / max", "lost vs raw"],
+                  [[r.variant, "yes" if r.prior else "no", r.controller,
+                    f"{r.docked}/{r.n} ({r.success_low_pct:.0f}-{r.success_high_pct:.0f} %)",
+                    cell(r.median_abs_x_mm, r.max_abs_x_mm, 1), cell(r.median_abs_y_mm, r.max_abs_y_mm, 1),
+                    cell(r.median_abs_yaw_deg, r.max_abs_yaw_deg, 2), r.lost_vs_raw]
+                   for r in table.itertuples()])

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import dock_env
-from controllers.filters import FILTERS
+from controllers.filter_registry import FILTERS
 from controllers.learned import DEFAULT_DEADZONE, ResidualAction
 from controllers.pid import PIDParams
 from controllers.policy_io import ALGOS

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from controllers.filters import FILTERS, PoseFilterParams, make_filter
+from controllers.filter_registry import FILTERS, make_filter
+from controllers.filters import PoseFilterParams
 from dock_env.geometry import Pose2D, relative, wrap_angle
 from dock_env.localization import CartEstimate
 

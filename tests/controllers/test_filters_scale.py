@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from controllers.filters import ScaleFilterParams, make_filter
+from controllers.filter_registry import make_filter
+from controllers.filters import ScaleFilterParams
 from dock_env.geometry import Pose2D, relative, wrap_angle
 
 DT = 0.1

@@ -14,7 +14,7 @@ from stable_baselines3 import PPO
 import controllers
 import dock_env
 from controllers import policy_io
-from controllers.filters import FILTERS
+from controllers.filter_registry import FILTERS
 from controllers.scan_cnn import extractor_record, policy_kwargs
 from dock_env.scan_observation import ScanObservation
 from dock_env.specs import LidarSpec

@@ -12,8 +12,10 @@ from experiments import cli
 from experiments.reporting.report import FIGURE_CAPTIONS
 from experiments.runner.conditions import build_trials
 from experiments.runner.run import run_trials
+from experiments.studies.estimators import estimator_table
 from experiments.studies.realism import (
     DESKEW_PROFILES,
+    PRIOR_LOCALIZERS,
     REALISM_CONTROLLERS,
     REALISM_LOCALIZERS,
     realism_table,
@@ -32,11 +34,14 @@ def quick_run(tmp_path_factory):
 def test_quick_study_writes_its_files(quick_run):
     for name in ("manifest.json", "trials.csv", "realism.csv", "report.html", "report.md",
                  "figures/realism_success.png", "figures/realism_errors.png", "summary_profile-ideal.json",
-                 "summary_profile-paper.json", "summary_profile-paper-deskew.json"):
+                 "summary_profile-paper.json", "summary_profile-paper-deskew.json", "estimators.csv",
+                 "figures/estimators.png"):
         assert (quick_run / name).stat().st_size > 0, name
     assert not (quick_run / "summary.json").exists()  # the paper profile is not the paper condition
     table = pd.read_csv(quick_run / "realism.csv")
-    assert len(table) == len(variants()) * len(REALISM_LOCALIZERS) * len(REALISM_CONTROLLERS)
+    arms = len(REALISM_LOCALIZERS) + len(PRIOR_LOCALIZERS)  # gr also runs with the prior, as gr+prior
+    assert len(table) == len(variants()) * arms * len(REALISM_CONTROLLERS)
+    assert set(table["localizer"]) == {*REALISM_LOCALIZERS, "gr+prior"}
     assert set(table.loc[table["deskew"], "profile"]) == set(DESKEW_PROFILES)
     html = (quick_run / "report.html").read_text()
     assert "Realism profiles" in html and "pid+ukf_scale" in html
@@ -61,8 +66,12 @@ def test_ideal_profile_rows_equal_the_paper_protocols_rows(quick_run, tmp_path):
 
 def test_trial_list():
     specs = realism_trials()
-    per_variant = 4 * 3 * 3 * len(REALISM_LOCALIZERS) * len(REALISM_CONTROLLERS)  # the paper protocol
-    assert len(specs) == len(variants()) * per_variant
+    per_variant = 4 * 3 * 3 * (len(REALISM_LOCALIZERS) + 1) * len(REALISM_CONTROLLERS)  # the paper protocol
+    assert len(specs) == len(variants()) * per_variant  # + 1: GR again with the prior
+    with_prior = [s for s in specs if s.prior]
+    assert {s.localizer for s in with_prior} == {"gr"}
+    plain = {s.trial_id: s.seed for s in specs if not s.prior}
+    assert all(plain[s.trial_id.replace("-prior", "")] == s.seed for s in with_prior)  # paired seeds
     assert len({s.trial_id for s in specs}) == len(specs)
     assert DESKEW_PROFILES == ("skew", "paper")  # the profiles whose scans rotate
     assert {(s.profile, s.deskew) for s in specs} == set(variants())
@@ -81,7 +90,7 @@ def test_build_trials_checks_profile_and_deskew():
 
 def test_realism_table_maxima_are_over_docked_trials():
     rows = [{"profile": "ideal", "deskew": False, "localizer": "gr", "controller": "pid", "success": s,
-             "x_err_mm": x, "y_err_mm": -y, "yaw_err_deg": yaw}
+             "x_err_mm": x, "y_err_mm": -y, "yaw_err_deg": yaw, "prior": False}
             for s, x, y, yaw in ((True, 3.0, 1.0, -0.5), (True, -4.0, 0.5, 0.2), (False, 900.0, 50.0, 9.0))]
     rows.append({**rows[2], "controller": "pid+ekf"})
     table = realism_table(pd.DataFrame(rows)).set_index("controller")
@@ -91,3 +100,23 @@ def test_realism_table_maxima_are_over_docked_trials():
     assert table.loc["pid+ekf", "docked"] == 0 and math.isnan(table.loc["pid+ekf", "max_abs_x_mm"])
     with pytest.raises(ValueError, match="deskew"):
         realism_table(pd.DataFrame(rows).drop(columns="deskew"))
+
+
+def test_the_estimator_table_counts_by_hand_and_pairs_each_estimator_with_raw_gr():
+    def trial(controller, rep, success, x, prior=False):
+        return {"profile": "paper", "deskew": True, "localizer": "gr", "controller": controller, "prior": prior,
+                "scenario": "DC", "start_y_mm": 50.0, "start_yaw_deg": 10.0, "rep": rep, "success": success,
+                "x_err_mm": x, "y_err_mm": 1.0, "yaw_err_deg": 0.1}
+
+    rows = [trial("pid", 0, True, 30.0), trial("pid", 1, True, -10.0), trial("pid", 2, False, 90.0),
+            trial("pid+ekf_far_end", 0, True, 4.0), trial("pid+ekf_far_end", 1, False, 80.0),
+            trial("pid+ekf_far_end", 2, True, -2.0), trial("pid", 0, True, 5.0, prior=True),
+            {**trial("pid", 0, True, 1.0), "localizer": "cl"}]  # CL's row is not GR's
+    table = estimator_table(pd.DataFrame(rows)).set_index(["variant", "prior", "controller"])
+    raw, mine = table.loc[("paper-deskew", False, "pid")], table.loc[("paper-deskew", False, "pid+ekf_far_end")]
+    assert (raw["n"], raw["docked"], raw["lost_vs_raw"]) == (3, 2, 0)
+    assert (raw["median_abs_x_mm"], raw["max_abs_x_mm"]) == (20.0, 30.0)  # |30|, |-10|: the docked ones
+    assert (mine["docked"], mine["lost_vs_raw"]) == (2, 1)  # rep 1: raw docked it, this did not
+    assert (mine["median_abs_x_mm"], mine["max_abs_x_mm"]) == (3.0, 4.0)
+    assert table.loc[("paper-deskew", True, "pid"), "docked"] == 1
+    assert len(table) == 3
