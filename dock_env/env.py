@@ -646,10 +646,12 @@ class CartDockGoalEnv(CartDockEnv):
 
 
 def make_env(observation: str = "estimate", localizer="oracle", latency: float = 0.0, deskew: bool = False,
-             prior: bool = False, front_end: FrontEnd = driver_points, **kwargs) -> LocalizationStage:
+             prior: bool = False, front_end: FrontEnd = driver_points, track: bool = False,
+             **kwargs) -> LocalizationStage:
     """The entry point of CartDock-v0: the sensing env (the goal-conditioned class for
     observation="goal") in the localization stage of ``localizer`` (with its ``latency``, ``deskew``,
-    ``prior`` and ``front_end``, see `dock_env.localization_stage`); every other keyword goes to the env."""
+    ``prior``, ``front_end`` and ``track``, see `dock_env.localization_stage`); every other keyword goes
+    to the env."""
     if observation not in OBSERVATION_MODES:
         raise ValueError(f"unknown observation {observation!r}; valid: {', '.join(OBSERVATION_MODES)}")
     task = kwargs.get("task")
@@ -657,7 +659,7 @@ def make_env(observation: str = "estimate", localizer="oracle", latency: float =
         raise ValueError("TaskSpec.dock_to_pin is not supported with observation='goal' (its goal is S)")
     cls = CartDockGoalEnv if observation == "goal" else CartDockEnv
     return LocalizationStage(cls(observation=observation, **kwargs), localizer, latency=latency, deskew=deskew,
-                             prior=prior, front_end=front_end)
+                             prior=prior, front_end=front_end, track=track)
 
 
 def make_env_v1(**kwargs) -> LocalizationStage:

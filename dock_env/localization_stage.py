@@ -27,7 +27,27 @@ R and passes it to localizers whose ``estimate`` takes a ``prior`` keyword (othe
 before): at reset the navigation prior; after each estimate that estimate with covariance
 ``TRACK_SIGMA``^2 (the prior only has to tell carts apart, not to be precise); between estimates
 it is carried by the step's odometry, T <- inverse(Delta) T, with its covariance grown by
-``dt * PRIOR_WALK``^2 per step. Without ``prior=True`` every localizer runs as the paper's.
+``dt * PRIOR_WALK``^2 per step. Without ``prior=True`` every localizer runs as the paper's, on
+each scan alone, unless ``track=True`` (below).
+
+## The track (``track=True``, without the prior; every trial of a study runs with it)
+Without a navigation prior the stage can still know where the cart it has seen should be: the
+same tracked prior, started from its first estimate instead of navigation's pose. A localizer that
+returns one cart per scan (the paper's GR takes the best-matching rail pair) returns the
+neighbour's when the target's rails are too sparse to form a pair (incidence dropouts) and the
+neighbour's are not; a robot steering by that estimate turns towards the neighbour. So:
+- **acquisition**: before the first estimate is taken, an estimate counts only if the robot stands
+  in front of that cart, as every docking start does (`dock_env.scenarios`): R's origin within
+  ``half_width`` of the rails' centre line in C and R facing the mouth (|yaw of R in C| < 90 deg).
+  The identical neighbour 0.82 m aside fails it;
+- **the gate**: after it, an estimate is delivered only if its d^2 against the tracked prior is at
+  most ``TRACK_GATE`` (the 0.999 quantile of chi-square(3)); one outside it is dropped, a missing
+  estimate as far as the agent can tell;
+- **recognition on the track**: when the estimate is missing or dropped and the localizer takes a
+  ``prior`` keyword, it is asked once more with the tracked prior, which makes it choose among
+  every candidate the one on the track (`localizers.gr.candidates`).
+Where the localizer's own estimate stays on the track (every scan of ideal sensing) the stage
+delivers what it would without the track.
 
 A localizer given by name is made for the env's cart and, if its factory takes a ``lidar``
 keyword (GR does: `localizers.gr.sensor`), for the env's `LidarSpec`, so its sensor-bound
@@ -118,23 +138,25 @@ class SensingEnv(Protocol):
 
 class LocalizationStage(gym.Wrapper):
     """Wrap a `CartDockEnv` with a localizer (a registered name, an object, "oracle" or None), a
-    localizer ``latency`` (s, >= 0), optional ``deskew`` of rotating scans by odometry and the
-    ``front_end`` that turns a scan into points (default `driver_points`).
+    localizer ``latency`` (s, >= 0), optional ``deskew`` of rotating scans by odometry, the
+    ``front_end`` that turns a scan into points (default `driver_points`), the navigation ``prior``
+    and, without it, the ``track`` (module docstring).
 
     ``last_loc_ms``: the localizer's wall time on the scan of the latest reset or step, ms (0 for
     the oracle, no localizer, or a step without a new scan); measured, so never in ``info``."""
 
     TRACK_SIGMA = np.array([0.03, 0.03, math.radians(3.0)])  # m, m, rad: the prior after an estimate
     PRIOR_WALK = np.array([0.05, 0.05, math.radians(5.0)])  # per sqrt(s): growth between estimates
+    TRACK_GATE = 16.266  # d^2 of an estimate the track keeps: chi-square(3)'s 0.999 quantile
 
     def __init__(self, env: gym.Env, localizer="oracle", latency: float = 0.0, deskew: bool = False,
-                 prior: bool = False, front_end: FrontEnd = driver_points):
+                 prior: bool = False, front_end: FrontEnd = driver_points, track: bool = False):
         super().__init__(env)
         base = self.sensing
         if not (isinstance(latency, int | float) and not isinstance(latency, bool) and math.isfinite(latency)
                 and latency >= 0):
             raise ValueError(f"LocalizationStage.latency must be a number of seconds >= 0, got {latency!r}")
-        for name, flag in (("deskew", deskew), ("prior", prior)):
+        for name, flag in (("deskew", deskew), ("prior", prior), ("track", track)):
             if not isinstance(flag, bool):
                 raise ValueError(f"LocalizationStage.{name} must be a bool, got {flag!r}")
         if not callable(front_end):
@@ -143,7 +165,11 @@ class LocalizationStage(gym.Wrapper):
         self.localizer = resolve_localizer(localizer, base.cart, base.lidar_spec)
         self.latency, self.deskew = float(latency), deskew
         estimate_fn = getattr(self.localizer, "estimate", None)
-        self.use_prior = prior and estimate_fn is not None and "prior" in inspect.signature(estimate_fn).parameters
+        takes_prior = estimate_fn is not None and "prior" in inspect.signature(estimate_fn).parameters
+        self.use_prior = prior and takes_prior
+        self.tracks = track and not self.use_prior and self.localizer is not None \
+            and not getattr(self.localizer, "uses_truth", False)
+        self._asks_on_track = self.tracks and takes_prior
         self.prior: PosePrior | None = None
         self.scan_period = float(base.lidar_spec.scan_period)
         self.estimate: CartEstimate | None = None
@@ -220,11 +246,32 @@ class LocalizationStage(gym.Wrapper):
         points, stamp = self.front_end(self.sensing.scan, info["odometry"], now, self.deskew)
         start = time.perf_counter()
         estimate = localizer.estimate(points, prior=self.prior) if self.use_prior else localizer.estimate(points)
-        loc_ms = (time.perf_counter() - start) * 1000.0
         estimate = estimate if isinstance(estimate, CartEstimate) else None
-        if self.use_prior and estimate is not None:
+        if self.tracks:
+            estimate = self._on_track(estimate, points)
+        loc_ms = (time.perf_counter() - start) * 1000.0
+        if (self.use_prior or self.tracks) and estimate is not None:
             self.prior = PosePrior(estimate.pose, np.diag(self.TRACK_SIGMA**2))
         return _stamped(estimate, stamp), loc_ms
+
+    def _on_track(self, estimate: CartEstimate | None, points: np.ndarray) -> CartEstimate | None:
+        """The estimate the track keeps (module docstring, "The track"): before the first one, ``estimate``
+        if the robot stands in front of its cart; after it, ``estimate`` if inside the gate, else the
+        localizer's estimate with the tracked prior (when it takes one), else None."""
+        if self.prior is None:
+            return estimate if estimate is not None and self._in_front(estimate) else None
+        if estimate is not None and self.prior.mahalanobis2(estimate.pose) <= self.TRACK_GATE:
+            return estimate
+        if not self._asks_on_track:
+            return None
+        tracked = self.localizer.estimate(points, prior=self.prior)
+        return tracked if isinstance(tracked, CartEstimate) else None
+
+    def _in_front(self, estimate: CartEstimate) -> bool:
+        """R's origin within ``half_width`` of the estimated cart's rails' centre line, facing its mouth."""
+        robot = inverse(estimate.pose)  # R in C
+        cart = self.sensing.cart
+        return abs(robot.y + cart.goal_offset[1]) <= cart.half_width and abs(robot.yaw) < math.pi / 2
 
     def _carried(self, prior: PosePrior, v: float, omega: float, dt: float) -> PosePrior:
         """The prior in the robot's next frame: inverse(Delta) T_R_C, covariance + dt PRIOR_WALK^2."""

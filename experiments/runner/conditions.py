@@ -71,7 +71,10 @@ def build_trials(localizers: Sequence[str] = ("gr", "cl"), controllers_: Sequenc
 
 def make_env(spec: TrialSpec):
     """The env of a trial: its scenario and localizer, the condition's lidar and drive, the trial's env
-    overrides (`experiments.runner.env_overrides`), the realism profile on top."""
+    overrides (`experiments.runner.env_overrides`), the realism profile on top. Without the navigation
+    prior the localization stage keeps to the target it acquired (``track=True``,
+    `dock_env.localization_stage`): a robot docks to the cart it set out for, and under incidence
+    dropouts the paper's GR alone returns the identical neighbour wherever it misses the target's rails."""
     lidar = LidarSpec(**HARD_LIDAR) if spec.condition in ("hard", "worn") else LidarSpec()
     specs = env_overrides.env_kwargs(spec.env_overrides, lidar)
     lidar, task = specs.pop("lidar"), specs.pop("task")
@@ -79,7 +82,7 @@ def make_env(spec: TrialSpec):
         specs["robot"] = replace(specs["robot"], **WORN_ROBOT)
     kwargs = {**specs, **realism_kwargs(spec.profile, lidar=lidar, task=task)}
     return gym.make(dock_env.ENV_ID, scenario=spec.scenario, localizer=trial_localizer(spec, kwargs),
-                    deskew=spec.deskew, prior=spec.prior, **kwargs)
+                    deskew=spec.deskew, prior=spec.prior, track=True, **kwargs)
 
 
 def trial_localizer(spec: TrialSpec, env_kwargs: dict):
