@@ -57,7 +57,9 @@ SCENARIOS = ("SC", "SW", "DC", "TW")
 ERRORS = (("y_err_mm", "y"), ("x_err_mm", "x"), ("yaw_err_deg", "yaw"))
 REPS_STUDIES = ("paper", "filters", "realism", "sensitivity", "learned")  # the studies with --reps
 # the options a study's stamp names from its manifest's config: (config key, option); lists joined by ','
-CONFIG_FLAGS = {"docking": (("sets", "--sets"), ("methods", "--methods"), ("retries", "--retries"), ("n", "--n"))}
+CONFIG_FLAGS = {"docking": (("sets", "--sets"), ("methods", "--methods"), ("retries", "--retries"), ("n", "--n")),
+                "realism": (("profiles", "--profiles"), ("localizers", "--localizers"),
+                            ("controllers", "--controllers"))}
 
 
 # -- helpers ---------------------------------------------------------------------------------------
@@ -173,6 +175,21 @@ def realism_table(folder: Path) -> list[str]:
                                                      f"{' / '.join(controllers)}."]
 
 
+def realism_estimators_table(folder: Path) -> list[str]:
+    """The realism study's estimator comparison (``estimators.csv``): GR's trials per profile variant and
+    prior arm, each estimator beside raw GR on the same seeds."""
+    t = _csv(folder, "estimators.csv")
+
+    def pair(r, name: str, digits: int) -> str:
+        return f"{_num(getattr(r, f'median_abs_{name}'), digits)} / {_num(getattr(r, f'max_abs_{name}'), digits)}"
+
+    rows = [[r.variant, "yes" if str(r.prior).lower() in ("true", "1") else "no", r.controller,
+             f"{r.docked}/{r.n}", pair(r, "x_mm", 1), pair(r, "y_mm", 1), pair(r, "yaw_deg", 2), r.lost_vs_raw]
+            for r in t.itertuples()]
+    return _table(["profile", "prior", "controller", "docked", "\\|x\\| mm median / max", "\\|y\\| mm median / max",
+                   "\\|yaw\\| deg median / max", "lost vs raw"], rows)
+
+
 def sensitivity_table(folder: Path) -> list[str]:
     t = _csv(folder, "sensitivity.csv")
     methods = list(dict.fromkeys(t["method"]))
@@ -276,7 +293,8 @@ def bench_table(folder: Path) -> list[str]:
 #: Block name -> renderer (results folder -> Markdown lines).
 TABLES: dict[str, Callable[[Path], list[str]]] = {
     "paper": paper_table, "paper-scenarios": paper_scenarios_table, "filters": filters_table,
-    "realism": realism_table, "sensitivity": sensitivity_table, "sweep": sweep_table,
+    "realism": realism_table, "realism-estimators": realism_estimators_table, "sensitivity": sensitivity_table,
+    "sweep": sweep_table,
     "robustness": robustness_table, "learned": learned_table, "learned-scan": learned_table, "bench": bench_table,
     "docking": docking_table,
 }

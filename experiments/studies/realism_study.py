@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from experiments.runner.outputs import Output
-from experiments.studies.base import PART_OUTPUTS, add_repetitions
+from experiments.studies.base import PART_OUTPUTS, add_repetitions, comma_names
 
 if TYPE_CHECKING:  # the heavy modules are imported where used: `cartdock realism --help` reads none of them
     import pandas as pd
@@ -33,13 +33,13 @@ class RealismStudy:
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         add_repetitions(parser)
-        parser.add_argument("--profiles", nargs="+", metavar="PROFILE", default=None,
-                            help="run only these realism profiles (default: every one of dock_env.realism)")
-        parser.add_argument("--localizers", nargs="+", metavar="NAME", default=None,
-                            help="run only these localizers (default: gr gr_faithful cl; gr also with the prior)")
-        parser.add_argument("--controllers", nargs="+", metavar="LABEL", default=None,
-                            help="run only these controllers (default: pid, +ekf, +ukf, +ukf_scale, +ekf_far_end, "
-                                 "graceful)")
+        parser.add_argument("--profiles", type=comma_names, metavar="A,B", default=None,
+                            help="comma-separated realism profiles (default: every one of dock_env.realism)")
+        parser.add_argument("--localizers", type=comma_names, metavar="A,B", default=None,
+                            help="comma-separated localizers (default: gr,gr_faithful,cl; gr also with the prior)")
+        parser.add_argument("--controllers", type=comma_names, metavar="A,B", default=None,
+                            help="comma-separated controller labels (default: pid,pid+ekf,pid+ukf,pid+ukf_scale,"
+                                 "pid+ekf_far_end,graceful)")
 
     def trials(self, options: argparse.Namespace) -> list[TrialSpec]:
         from experiments.studies.realism import realism_trials
@@ -51,9 +51,9 @@ class RealismStudy:
         from dock_env.realism import PROFILES
         from experiments.studies.realism import REALISM_CONTROLLERS, REALISM_LOCALIZERS
 
-        return {"profiles": tuple(options.profiles or PROFILES),
-                "localizers": tuple(options.localizers or REALISM_LOCALIZERS),
-                "controllers": tuple(options.controllers or REALISM_CONTROLLERS)}
+        return {"profiles": list(options.profiles or PROFILES),
+                "localizers": list(options.localizers or REALISM_LOCALIZERS),
+                "controllers": list(options.controllers or REALISM_CONTROLLERS)}
 
     def config(self, options: argparse.Namespace) -> dict:
         from dock_env.realism import realism_kwargs
