@@ -7,7 +7,8 @@ same seed, so the two are paired. Three trial sets, each a study of its own else
 - ``paper``: the paper's protocol (Chinchilla et al., RA-L 2025, sec. V-A): SC, SW, DC, TW x 3 start
   poses x ``--reps`` (36 trials per method at 3);
 - ``realism``: the same trials under the realism profile ``paper`` (`dock_env.realism`: rotating
-  10 Hz scans, mixed pixels, incidence, mount errors, 5 Hz control, GR's 155 ms latency);
+  10 Hz scans, mixed pixels, incidence, mount errors, 5 Hz control, GR's 155 ms latency), without
+  the learned policies: the shipped ones are trained at 10 Hz control and refuse the 5 Hz loop;
 - ``robustness``: the robustness suite (`experiments.studies.robustness.families`), ``--n`` draws per
   family (17 families).
 
@@ -44,6 +45,7 @@ SETS = ("paper", "realism", "robustness")
 METHODS = ("gr/pid", "gr/pid+ekf", "gr/graceful", "gr/ppo", "cl/pid", "cl/pid+ekf", "cl/graceful", "cl/ppo")
 RETRIES = (0, 3)  # max_retries: off, Nav2's default
 DEFAULT_N = 2  # robustness draws per family by default (34 trials per method); the suite's own default is 16
+COST = {"default": (1552, 17), "full": (5360, 55)}  # (trials, minutes on 2 jobs here), measured for --help
 SUMMARY_JSON, TABLE_MD, FIGURE = "docking.json", "docking.md", "docking_success.png"
 
 
@@ -54,6 +56,8 @@ def docking_trials(sets: Sequence[str], methods: Sequence[str], retries: Sequenc
     paper's start poses (``--quick``). ValueError naming a bad set, method or retry count."""
     from dataclasses import replace
 
+    import controllers
+    from controllers.policy_io import ALGOS
     from experiments.runner.conditions import build_trials
     from experiments.runner.spec import check_choices
     from experiments.studies.robustness.families import FAMILIES, suite_trials
@@ -71,6 +75,8 @@ def docking_trials(sets: Sequence[str], methods: Sequence[str], retries: Sequenc
             continue
         profile = "paper" if name == "realism" else "ideal"
         for loc, ctrl in (split_method(m) for m in methods):
+            if name == "realism" and controllers.parse_label(ctrl)[0] in ALGOS:
+                continue  # trained at 10 Hz control: refuses the profile's 5 Hz loop (module docstring)
             base += [replace(s, prior=prior) for s in build_trials([loc], [ctrl], reps=reps, base_seed=base_seed,
                                                                    profile=profile, starts=starts)]
     return [replace(s, docking=f"max_retries={r}") for r in retries for s in base]
@@ -239,10 +245,11 @@ class DockingStudy:
                Output(f"figures/{FIGURE}", "success per set, method and retry setting"))
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.description = (
-            "Every trial twice, retries off and on, through controllers.docking. The default run (3 sets, 8 "
-            f"methods, {DEFAULT_N} robustness draws per family, 1696 trials) takes about 12 min on 2 jobs here; "
-            "--n 16 (the suite's own size, 5504 trials) about 45 min; --methods and --sets cut it down.")
+        cost = (f"Every trial runs twice, retries off and on, through controllers.docking. The default run (3 sets, "
+                f"8 methods, {DEFAULT_N} robustness draws per family, {COST['default'][0]} trials) takes about "
+                f"{COST['default'][1]} min on 2 jobs here; --n 16 (the suite's own size, {COST['full'][0]} trials) "
+                f"about {COST['full'][1]} min; --sets and --methods cut it down.")
+        parser.description = f"{parser.description or ''} {cost}".strip()
         parser.add_argument("--sets", type=comma_names, default=None, metavar="A,B",
                             help=f"comma-separated trial sets (default: {','.join(SETS)})")
         parser.add_argument("--methods", type=comma_names, default=None, metavar="A,B",
