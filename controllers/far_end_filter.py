@@ -78,6 +78,7 @@ class FarEndEKF(ScaleEKF):
     """EKF of C in R, the odometry gain and the far-end bias b (module docstring)."""
 
     params_class = FarEndParams
+    params: FarEndParams
     dim_x = 5
     uses_view = True  # make_filter hands it the env's LidarView
 
