@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 
-from experiments.studies.base import localizer_name
-from experiments.tools.commands import _lidar_preset_name
+from experiments.studies.base import controller_label, localizer_name, positive_int
+from experiments.tools.commands import _lidar_preset_name, _scenario_name
 
 DDS_HINT = "pip install -c constraints.txt -e '.[dds]'"
 
@@ -41,6 +42,14 @@ class Ros:
                                 formatter_class=parser.formatter_class)
         self._detect_arguments(detect)
         detect.set_defaults(node_run=self.detect)
+        sim = sub.add_parser("sim", help="the env as a ROS 2 simulator: LaserScans, /odom, /tf, /clock out, "
+                                         "/cmd_vel in", formatter_class=parser.formatter_class)
+        self._sim_arguments(sim)
+        sim.set_defaults(node_run=self.sim)
+        pid = sub.add_parser("pid", help="a docking controller node: CartDock's PID on detected_dock_pose -> "
+                                         "/cmd_vel", formatter_class=parser.formatter_class)
+        self._pid_arguments(pid)
+        pid.set_defaults(node_run=self.pid)
 
     @staticmethod
     def _detect_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,6 +92,71 @@ class Ros:
             f"{args.pose_topic} (Ctrl-C ends)", flush=True))
         print(f"detect: {summary['scans']} merged scans, {summary['estimates']} estimates; latency "
               f"{summary['latency_ms_median']:.2f} ms median, {summary['latency_ms_p95']:.2f} ms p95")
+        return 0
+
+    @staticmethod
+    def _sim_arguments(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--scenario", default="DC", type=_scenario_name, metavar="NAME",
+                            help="a scenario of dock_env.SCENARIOS")
+        parser.add_argument("--sensor-profile", default="default", choices=("default", "paper"),
+                            help="the lidars: CartDock's default, or the paper's rotating units with every sensor "
+                                 "effect (dock_env.lidar_presets.sensor_profile)")
+        parser.add_argument("--episodes", type=positive_int, default=1,
+                            help="episodes, the paper's three start poses in turn")
+        parser.add_argument("--seed", type=int, default=0, help="base seed (episodes are seeded as in cartdock paper)")
+        parser.add_argument("--lockstep", action="store_true",
+                            help="wait for one /cmd_vel Twist after every step (reproducible runs) instead of "
+                                 "running at --rate")
+        parser.add_argument("--rate", type=_timeout, default=1.0, metavar="X", help="real-time factor without "
+                                                                                     "--lockstep")
+        parser.add_argument("--timeout", default=10.0, type=_timeout, metavar="S",
+                            help="with --lockstep: error when no command arrives within S seconds")
+        parser.add_argument("--out", default=None, metavar="FILE", help="write the episodes' outcomes as JSON")
+
+    def sim(self, args: argparse.Namespace) -> int:
+        needs_dds("sim")
+        from dock_env.lidar_presets import sensor_profile
+        from experiments.ros.dds import Node
+        from experiments.ros.sim import Simulator, write_results
+
+        simulator = Simulator(Node(), args.scenario, sensor_profile(args.sensor_profile), lockstep=args.lockstep,
+                              rate=args.rate, timeout=args.timeout, seed=args.seed)
+        print(f"sim: DDS domain {simulator.node.domain}, {args.scenario}, {args.episodes} episode(s)"
+              f"{', lock-step with /cmd_vel' if args.lockstep else f', {args.rate:g} x real time'}", flush=True)
+        episodes = simulator.run(args.episodes, on_episode=lambda e: print(
+            f"episode {e.episode} (seed {e.seed}): {'docked' if e.success else 'FAILED'} in {e.steps} steps, stop "
+            f"errors x {e.stop_errors[0] * 1e3:+.2f} mm, y {e.stop_errors[1] * 1e3:+.2f} mm, yaw "
+            f"{math.degrees(e.stop_errors[2]):+.3f} deg", flush=True))
+        if args.out:
+            write_results(args.out, episodes)
+        return 0
+
+    @staticmethod
+    def _pid_arguments(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--controller", default="pid", type=controller_label, metavar="NAME[+FILTER]",
+                            help="the controller on the detector's poses, e.g. pid, pid+ekf")
+        parser.add_argument("--pose-topic", default="detected_dock_pose", metavar="TOPIC",
+                            help="geometry_msgs/PoseStamped of the cart in the robot frame")
+        parser.add_argument("--odom", default="/odom", metavar="TOPIC", help="nav_msgs/Odometry: one control step "
+                                                                              "per message")
+        parser.add_argument("--cmd-vel", default="/cmd_vel", metavar="TOPIC", help="geometry_msgs/Twist out")
+        parser.add_argument("--lockstep", action="store_true",
+                            help="step with cartdock ros sim --lockstep: wait for the detector's answer to each "
+                                 "step's scans")
+        parser.add_argument("--timeout", default=10.0, type=_timeout, metavar="S",
+                            help="with --lockstep: error when a step's messages are not in within S seconds")
+
+    def pid(self, args: argparse.Namespace) -> int:
+        needs_dds("pid")
+        from experiments.ros.dds import Node
+        from experiments.ros.detect import DetectTopics
+        from experiments.ros.pid import PidNode
+
+        node = PidNode(Node(), args.controller, DetectTopics(odom=args.odom, pose=args.pose_topic), args.cmd_vel,
+                       lockstep=args.lockstep, timeout=args.timeout)
+        steps = node.spin(ready=lambda: print(f"pid: DDS domain {node.node.domain}, {args.controller} on "
+                                              f"{args.pose_topic} -> {args.cmd_vel} (Ctrl-C ends)", flush=True))
+        print(f"pid: {steps} commands sent")
         return 0
 
     def run(self, args: argparse.Namespace) -> int:

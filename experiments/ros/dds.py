@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
 
 from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication
 from cyclonedds.core import Qos, ReadCondition, SampleState, WaitSet
 from cyclonedds.domain import DomainParticipant
+from cyclonedds.internal import InvalidSample
 from cyclonedds.pub import DataWriter
 from cyclonedds.qos import Policy
 from cyclonedds.sub import DataReader
@@ -39,6 +40,12 @@ DEFAULT = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(millisecond
 LATCHED = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)), Policy.History.KeepLast(1),
               Policy.Durability.TransientLocal, _XCDR1)
 MAX_DOMAIN_ID = 232  # the highest domain id DDS's port mapping allows
+
+
+def take_samples(reader: DataReader, n: int = 256, condition: Any = None) -> list:
+    """Up to ``n`` samples from ``reader``, without the data-less ones DDS hands out when a writer
+    goes away (``InvalidSample``: an instance's state change)."""
+    return [s for s in reader.take(N=n, condition=condition) if not isinstance(s, InvalidSample)]
 
 
 def domain_id(environ: Mapping[str, str] = os.environ) -> int:
@@ -77,11 +84,16 @@ class Node:
         self._conditions.append((topic, reader, condition))
         return reader
 
-    def take(self, timeout: float) -> list[tuple[str, Any]]:
-        """(topic, sample) pairs of everything that arrived, after waiting up to ``timeout`` s for any."""
-        self.waitset.wait(duration(seconds=timeout))
+    def wait(self, timeout: float) -> None:
+        """Wait up to ``timeout`` s for data on any reader."""
+        self.waitset.wait(duration(seconds=max(timeout, 0.0)))
+
+    def take(self, timeout: float, topics: Collection[str] | None = None) -> list[tuple[str, Any]]:
+        """(topic, sample) pairs of everything that arrived (on ``topics`` only, when given), after
+        waiting up to ``timeout`` s for data on any reader."""
+        self.wait(timeout)
         return [(topic, sample) for topic, reader, condition in self._conditions
-                for sample in reader.take(N=256, condition=condition)]
+                if topics is None or topic in topics for sample in take_samples(reader, 256, condition)]
 
     def published_topics(self) -> list[str]:
         """The ROS topics (``/name``) other participants on the domain publish, as discovered so far."""

@@ -199,7 +199,7 @@ class DetectionListener:
                     self.expected, self._pending = self.expected + 1, set()
 
     def poll(self, timeout: float = 0.0) -> None:
-        for topic, sample in self.node.take(timeout):
+        for topic, sample in self.node.take(timeout, (self.topics.pose, self.topics.diagnostics)):
             if topic == self.topics.pose:
                 self.poses.append(sample)
             elif topic == self.topics.diagnostics:

@@ -75,14 +75,17 @@ class BagSink:
 class EpisodeRecorder(gym.Wrapper):
     """Writes a CartDock episode to a `BagSink` as it runs: after ``reset`` and every ``step``, the
     step's odometry, transforms, new scans and delivered estimate; before every ``step``, the
-    ``controller``'s belief and the commanded twist. Times are shifted by ``offset`` s."""
+    ``controller``'s belief and the commanded twist (neither without a controller: a simulator
+    whose commands come from outside). Times are shifted by ``offset`` s. ``sink``: anything with
+    `BagSink`'s ``write``."""
 
-    def __init__(self, env: gym.Env, sink: BagSink, controller, offset: float):
+    def __init__(self, env: gym.Env, sink, controller, offset: float):
         super().__init__(env)
         self.sink, self.controller, self.offset = sink, controller, offset
         base = cast(CartDockEnv, env.unwrapped)
         self.lidar_spec, self.robot = base.lidar_spec, base.robot
         self.end_time = offset
+        self.scan_sets = 0  # steps with new scans written
 
     def _ns(self, t: float) -> int:
         return to_ns(self.offset + t)
@@ -95,11 +98,13 @@ class EpisodeRecorder(gym.Wrapper):
 
     def step(self, action):
         t = self._ns(self._now)
-        belief = self.controller.belief
-        if belief is not None:
-            self.sink.write(BELIEF_TOPIC, m.POSE_COV, t, m.pose_with_covariance(t, BASE, belief, None))
-        v, omega = np.clip(np.asarray(action, dtype=float).reshape(2), -1, 1) * (self.robot.v_max, self.robot.omega_max)
-        self.sink.write(CMD_TOPIC, m.TWIST, t, m.twist(v, omega))
+        if self.controller is not None:
+            belief = self.controller.belief
+            if belief is not None:
+                self.sink.write(BELIEF_TOPIC, m.POSE_COV, t, m.pose_with_covariance(t, BASE, belief, None))
+            v, omega = np.clip(np.asarray(action, dtype=float).reshape(2), -1, 1) * (self.robot.v_max,
+                                                                                     self.robot.omega_max)
+            self.sink.write(CMD_TOPIC, m.TWIST, t, m.twist(v, omega))
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._publish(info)
         return obs, reward, terminated, truncated, info
@@ -115,7 +120,7 @@ class EpisodeRecorder(gym.Wrapper):
         self.sink.write("/tf", m.TF_MESSAGE, t, m.tf_message([m.transform(t, MAP, ODOM, map_odom),
                                                               m.transform(t, ODOM, BASE, self._odom_pose)]))
         if scan_completed(now, self._last_scan, self.lidar_spec.scan_period):
-            self._last_scan = now
+            self._last_scan, self.scan_sets = now, self.scan_sets + 1
             for scan in scan_messages(cast(CartDockEnv, self.env.unwrapped).scan, self.lidar_spec, now, self.offset):
                 self.sink.write(scan_topic(scan.frame_id), m.LASER_SCAN, t, m.laser_scan(scan))
         estimate = info["estimate"]
@@ -125,8 +130,9 @@ class EpisodeRecorder(gym.Wrapper):
                             m.pose_with_covariance(stamp, BASE, estimate.pose, estimate.covariance))
 
 
-def write_static(sink: BagSink, spec: LidarSpec, t_ns: int = 0) -> None:
-    """/tf_static: base_link -> laser_J from the spec's mounts, and map -> cart (the identity)."""
+def write_static(sink, spec: LidarSpec, t_ns: int = 0) -> None:
+    """/tf_static: base_link -> laser_J from the spec's mounts, and map -> cart (the identity), to
+    ``sink`` (anything with `BagSink`'s ``write``)."""
     transforms = [m.transform(t_ns, BASE, f"laser_{j}", mount) for j, mount in enumerate(spec.mounts)]
     sink.write("/tf_static", m.TF_MESSAGE, t_ns, m.tf_message([*transforms, m.transform(t_ns, MAP, CART, IDENTITY)]),
                qos=m.LATCHED)
