@@ -28,6 +28,12 @@ def test_trials_pair_retries_off_and_on():
                                                                                          ("cl", "graceful")}
 
 
+def test_realism_set_leaves_the_learned_policies_out():
+    """The shipped policy refuses the 'paper' profile's 5 Hz loop: only PID's 4 trials remain."""
+    specs = docking_trials(["realism"], ["gr/ppo", "gr/pid"], [0], reps=1, starts=1)
+    assert [(s.controller, s.profile) for s in specs] == [("pid", "paper")] * 4
+
+
 def test_trials_refuse_bad_choices():
     with pytest.raises(ValueError, match="unknown trial set.*valid: paper, realism, robustness"):
         docking_trials(["papers"], ["gr/pid"], [0])
