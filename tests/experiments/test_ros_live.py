@@ -2,15 +2,20 @@
 extra: cyclonedds, rosbags)."""
 
 import itertools
+import json
 import os
 import signal
 import subprocess
 import sys
 import time
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+
+import controllers
+import dock_env
 
 pytest.importorskip("cyclonedds")
 pytest.importorskip("rosbags")
@@ -24,6 +29,7 @@ from experiments.ros.pipeline import MissingTransformError  # noqa: E402
 from experiments.ros.record import record  # noqa: E402
 from experiments.ros.replay import replay  # noqa: E402
 from experiments.ros.scans import ScanMessage, quaternion_yaw, stamp_ns  # noqa: E402
+from experiments.runner.spec import trial_seed  # noqa: E402
 
 _domains = itertools.count()
 
@@ -106,3 +112,51 @@ def test_ros_domain_id():
     for bad in ("-1", "233", "x"):
         with pytest.raises(ValueError, match="ROS_DOMAIN_ID must be an integer in \\[0, 232\\]"):
             domain_id({"ROS_DOMAIN_ID": bad})
+
+
+def _closed_loop(domain: int, scenario: str, episodes: int, tmp_path) -> list[dict]:
+    """sim -> detect -> pid -> sim, lock-stepped, as three processes; the sim's episodes."""
+    nodes = [_cartdock(domain, "ros", "detect", "--timeout", "60"),
+             _cartdock(domain, "ros", "pid", "--lockstep", "--timeout", "60")]
+    sim = _cartdock(domain, "ros", "sim", "--lockstep", "--scenario", scenario, "--episodes", str(episodes),
+                    "--timeout", "60", "--out", str(tmp_path / "sim.json"))
+    try:
+        out, err = sim.communicate(timeout=60 + 10 * episodes)
+        assert sim.returncode == 0, err
+    finally:
+        for node in nodes:
+            node.send_signal(signal.SIGINT)
+        outputs = [node.communicate(timeout=60) for node in nodes]
+    assert [node.returncode for node in nodes] == [0, 0], outputs
+    results = json.loads((tmp_path / "sim.json").read_text())
+    assert len(results) == episodes and "merged scans" in outputs[0][0]
+    assert f"{sum(e['steps'] + 1 for e in results)} commands sent" in outputs[1][0]  # one per published step
+    return results
+
+
+def _in_process(scenario: str, episode: int):
+    """The same trial in one process: the env's own GR localization stage and PID, as `cartdock paper`."""
+    start, rep = episode % len(dock_env.PAPER_START_OFFSETS), episode // len(dock_env.PAPER_START_OFFSETS)
+    env = gym.make(dock_env.ENV_ID, scenario=scenario, localizer="gr")
+    return controllers.run_trial(env, controllers.make("pid"), seed=trial_seed(0, "paper", scenario, start, rep),
+                                 start_offset=dock_env.PAPER_START_OFFSETS[start])
+
+
+def _assert_docks_as_in_process(scenario: str, episodes: list[dict]) -> None:
+    for episode in episodes:
+        expected = _in_process(scenario, episode["episode"])
+        assert episode["success"] == expected.success
+        np.testing.assert_allclose(episode["stop_errors"][:2], expected.stop_errors[:2], rtol=0, atol=1e-3)
+        assert abs(episode["stop_errors"][2] - expected.stop_errors[2]) < 1e-3  # rad
+
+
+def test_the_lockstepped_closed_loop_docks_as_the_in_process_pipeline(domain, tmp_path):
+    episodes = _closed_loop(domain, "DC", 2, tmp_path)
+    assert [e["episode"] for e in episodes] == [0, 1] and all(e["success"] for e in episodes)
+    _assert_docks_as_in_process("DC", episodes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["SC", "SW", "DC", "TW"])
+def test_the_closed_loop_on_the_paper_protocol(scenario, domain, tmp_path):
+    _assert_docks_as_in_process(scenario, _closed_loop(domain, scenario, 9, tmp_path))
