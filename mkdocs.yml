@@ -63,6 +63,7 @@ nav:
       - Docking with retries: studies/docking.md
   - Training: training.md
   - ROS bags: ros.md
+  - Live ROS 2: live-ros2.md
   - Ray: ray.md
   - Benchmarks: benchmarks.md
   - Extending: extending.md
