@@ -30,7 +30,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -169,7 +169,7 @@ def detector(localizer: str = "gr", filter: str | None = None, scan_topics: Sequ
     override ``topics.scans``. Bad options raise ValueError before any DDS entity is made."""
     make = scan_localizer(localizer, cart)
     given = dict(parse_extrinsic(text) for text in extrinsics)
-    topics = DetectTopics(**{**(topics or DetectTopics()).__dict__, "scans": tuple(scan_topics)})
+    topics = replace(topics or DetectTopics(), scans=tuple(scan_topics))
     pipeline = ScanPipeline(make, list(topics.scans), frame, given, deskew, filter, lidar)
     return Detector(Node(domain), pipeline, topics, timeout)
 

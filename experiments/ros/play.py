@@ -1,4 +1,4 @@
-"""Play a bag's messages over DDS, as ``ros2 bag play`` does, lock-stepped with a detector when asked.
+"""Play a bag's messages over DDS, as ``ros2 bag play`` does, lock-stepped with a detector.
 
 Every topic of the bag whose type `experiments.ros.idl` defines is published on its DDS topic
 (LaserScan, odometry and /tf with the sensor-data QoS, /tf_static latched, the rest with the
@@ -11,7 +11,6 @@ best-effort message is overwritten before it is read.
 from __future__ import annotations
 
 import itertools
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -53,14 +52,11 @@ class BagPlayer:
             for t_ns, items in itertools.groupby(reader.messages(connections), key=lambda item: item[1]):
                 yield t_ns, [(c.topic, idl.to_idl(reader.deserialize(raw, c.msgtype))) for c, _, raw in items]
 
-    def play(self, after: Callable[[Group], None] = lambda group: None, rate: float | None = None) -> int:
-        """Publish every group (at ``rate`` x bag time when given, else as fast as ``after`` lets it);
-        returns the number of messages published."""
-        count, start, first = 0, time.monotonic(), None
-        for t_ns, group in self.groups():
-            if rate is not None:
-                first = t_ns if first is None else first
-                time.sleep(max(0.0, start + (t_ns - first) / 1e9 / rate - time.monotonic()))
+    def play(self, after: Callable[[Group], None] = lambda group: None) -> int:
+        """Publish every group, each as soon as ``after`` returns for the one before; returns the
+        number of messages published."""
+        count = 0
+        for _, group in self.groups():
             for topic, sample in group:
                 self.writers[topic].write(sample)
             count += len(group)
