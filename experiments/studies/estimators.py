@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import FuncFormatter
 
 from experiments.analysis.outcomes import outcome_table
 from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
@@ -36,7 +37,8 @@ def _variant_names(trials: pd.DataFrame) -> pd.Series:
 
 
 def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame:
-    """`COLUMNS` for ``localizer``'s trials (module docstring), in the order the trials list them."""
+    """`COLUMNS` for ``localizer``'s trials (module docstring): by variant, prior-free first, raw GR first
+    and then the estimators in the order the trials list them."""
     gr = trials[trials["localizer"] == localizer].assign(
         variant=lambda t: _variant_names(t), prior=lambda t: t["prior"].astype(bool))
     if gr.empty:
@@ -49,7 +51,9 @@ def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame
         mine = gr[(gr["variant"] == r.variant) & (gr["prior"] == r.prior) & (gr["controller"] == r.controller)]
         raw_docked = raw.reindex(mine.set_index(pair).index)
         lost.append(int((raw_docked.fillna(False).to_numpy(bool) & ~mine["success"].astype(bool).to_numpy()).sum()))
-    return table.assign(lost_vs_raw=lost)[COLUMNS]
+    order = {name: k for k, name in enumerate(dict.fromkeys([RAW, *gr["controller"]]))}
+    table = table.assign(lost_vs_raw=lost, _c=table["controller"].map(order))
+    return table.sort_values(["variant", "prior", "_c"], kind="stable")[COLUMNS].reset_index(drop=True)
 
 
 def best_estimator(table: pd.DataFrame, variant: str, prior: bool) -> str | None:
@@ -96,6 +100,10 @@ def plot_estimators(table: pd.DataFrame, out_path: str | os.PathLike[str]) -> Pa
         for ax, (_, _, label, tol) in zip(row[1:], _PANELS, strict=True):
             ax.axhline(TOLERANCE[tol], color="0.4", ls="--", lw=0.8)
             ax.set_yscale("log")
+            plain = FuncFormatter(lambda value, _: f"{value:g}")
+            ax.yaxis.set_major_formatter(plain)
+            ax.yaxis.set_minor_formatter(FuncFormatter(lambda value, _: f"{value:g}" if str(value)[0] in "25" else ""))
+            ax.tick_params(axis="y", which="minor", labelsize=5)
             ax.set_title(label, fontsize=8)
         for ax in row:
             ax.set_xticks(x0, variants, rotation=60, ha="right", fontsize=6)
