@@ -21,10 +21,14 @@ def needs_dds(command: str) -> None:
         raise ValueError(f"cartdock ros {command} needs {' and '.join(missing)}: {DDS_HINT}")
 
 
-def _timeout(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0 s, got {text!r}")
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}")
     return value
 
 
@@ -36,7 +40,8 @@ class Ros:
     """``cartdock ros``: one subparser per node."""
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        sub = parser.add_subparsers(dest="node", required=True, metavar="NODE")
+        sub = parser.add_subparsers(dest="node", required=True, metavar="NODE",
+                                    help="the node to run (cartdock ros NODE --help for its options)")
         detect = sub.add_parser("detect", help="a live dock detector: LaserScans -> detected_dock_pose "
                                                "(GR by default), for Nav2's docking server",
                                 formatter_class=parser.formatter_class)
@@ -73,7 +78,7 @@ class Ros:
                             help="geometry_msgs/PoseWithCovarianceStamped belief, per odometry message")
         parser.add_argument("--diagnostics-topic", default="/diagnostics", metavar="TOPIC",
                             help="diagnostic_msgs/DiagnosticArray per merged scan (counts, latency, rate)")
-        parser.add_argument("--timeout", default=10.0, type=_timeout, metavar="S",
+        parser.add_argument("--timeout", default=10.0, type=_positive, metavar="S",
                             help="error when a subscribed topic or a laser frame's transform has not arrived after "
                                  "S seconds")
 
@@ -107,9 +112,9 @@ class Ros:
         parser.add_argument("--lockstep", action="store_true",
                             help="wait for one /cmd_vel Twist after every step (reproducible runs) instead of "
                                  "running at --rate")
-        parser.add_argument("--rate", type=_timeout, default=1.0, metavar="X", help="real-time factor without "
+        parser.add_argument("--rate", type=_positive, default=1.0, metavar="X", help="real-time factor without "
                                                                                      "--lockstep")
-        parser.add_argument("--timeout", default=10.0, type=_timeout, metavar="S",
+        parser.add_argument("--timeout", default=10.0, type=_positive, metavar="S",
                             help="with --lockstep: error when no command arrives within S seconds")
         parser.add_argument("--out", default=None, metavar="FILE", help="write the episodes' outcomes as JSON")
 
@@ -143,7 +148,7 @@ class Ros:
         parser.add_argument("--lockstep", action="store_true",
                             help="step with cartdock ros sim --lockstep: wait for the detector's answer to each "
                                  "step's scans")
-        parser.add_argument("--timeout", default=10.0, type=_timeout, metavar="S",
+        parser.add_argument("--timeout", default=10.0, type=_positive, metavar="S",
                             help="with --lockstep: error when a step's messages are not in within S seconds")
 
     def pid(self, args: argparse.Namespace) -> int:
