@@ -2,6 +2,7 @@
 'dds' extra: cyclonedds, and rosbags)."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ pytest.importorskip("rosbags")
 from dock_env.geometry import Pose2D  # noqa: E402
 from experiments.ros import idl  # noqa: E402
 from experiments.ros import messages as m  # noqa: E402
+from experiments.ros.dds import DEFAULT, MAX_DOMAIN_ID, Node  # noqa: E402
 from experiments.ros.scans import ScanMessage  # noqa: E402
 
 COVARIANCE = np.array([[4e-6, 1e-7, 2e-7], [1e-7, 9e-6, -3e-7], [2e-7, -3e-7, 1e-5]])
@@ -73,3 +75,32 @@ def test_dds_names():
         idl.dds_topic("/")
     with pytest.raises(ValueError, match="no IDL type for 'std_msgs/msg/String'.*sensor_msgs/msg/LaserScan"):
         idl.to_idl(m.T["std_msgs/msg/String"](data="x"))
+
+
+def test_messages_sent_over_dds_decode_with_rosbags_to_the_same_fields():
+    """Each message through a DDS writer and reader (two participants): the sample read back
+    encodes to the bytes rosbags gives the original, so it decodes with rosbags to the same fields."""
+    domain = 1 + (os.getpid() * 11 + 5) % MAX_DOMAIN_ID
+    sender, receiver = Node(domain), Node(domain)
+    pairs = []
+    for case, (msgtype, build) in MESSAGES.items():
+        topic = "/test/" + case.replace(" ", "_").replace(",", "")
+        pairs.append((msgtype, build(), sender.writer(topic, idl.TYPES[msgtype], DEFAULT),
+                      receiver.reader(topic, idl.TYPES[msgtype], DEFAULT)))
+    sender.wait_for_readers([writer for _, _, writer, _ in pairs], 10)
+    receiver.wait_for_writers(10)
+    for _, message, writer, _ in pairs:
+        writer.write(idl.to_idl(message))
+    received: dict[str, list] = {}
+    for _ in range(100):
+        for topic, sample in receiver.take(0.1):
+            received.setdefault(topic, []).append(sample)
+        if len(received) == len(pairs):
+            break
+    assert len(received) == len(pairs)
+    for msgtype, message, _, reader in pairs:
+        [sample] = received[next(t for t, r in receiver.readers.items() if r is reader)]
+        expected = bytes(m.TYPESTORE.serialize_cdr(message, msgtype))
+        assert sample.serialize() == expected
+        decoded = m.TYPESTORE.deserialize_cdr(bytes(sample.serialize()), msgtype)
+        assert bytes(m.TYPESTORE.serialize_cdr(decoded, msgtype)) == expected
