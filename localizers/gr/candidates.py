@@ -6,12 +6,13 @@ pair can belong to the wrong object; with a rail partly hidden there may be no p
 prior, the expected pin pose mu in R with covariance Sigma (`dock_env.localization.PosePrior`):
 
 1. Candidates, each a pin pose in R (frame C; ``rail_centre`` maps it to the rail centre):
-   * ``pair``: every rail pair that passes the geometric filter, fitted on its own four completed
-     key points as the paper fits its one matched pair (RANSAC rigid fit, `estimation`);
-   * ``short_pair``: the same for rail pairs of the short-segment Hough pass below (near pieces of
-     rails that occlusion cut shorter than h_min); as seeds for refinement only, each is placed by
-     its completed key points directly: the rail centre at their mean, the rails along the sum of
-     the two completed lines' directions;
+   * ``pair``: every rail pair that passes the geometric filter. With refinement, which replaces
+     a seed's pose, each is placed by its four completed key points directly (`keyed_seeds`):
+     the rail centre at their mean, the rails along the sum of the two completed lines'
+     directions. Without it (the paper's GR, whose pose is the estimate) each is fitted on them as
+     the paper fits its one matched pair (RANSAC rigid fit, `estimation`);
+   * ``short_pair``: the rail pairs of the short-segment Hough pass below (near pieces of rails
+     that occlusion cut shorter than h_min), placed the same way (with refinement only);
    * ``line``: every Hough line taken as the left or the right rail's inner face, when one rail
      is hidden or too sparse to form a pair. The line fixes the yaw and the lateral position; the
      position s along the rails is the one most consistent with the prior: with r(s) = r_0 + s a,
@@ -168,12 +169,12 @@ def line_seeds(lines: np.ndarray, prior: PosePrior, cart: CartSpec) -> Seeds:
     return Seeds.of("line", poses, np.repeat(np.arange(len(lines)), 2)[:, None])
 
 
-def short_pair_seeds(keys: np.ndarray, sides: np.ndarray, cart: CartSpec) -> Seeds:
-    """``short_pair`` seeds from (P, 4, 2) completed key points (start_L, end_L, start_R, end_R) in
-    metres and their (P, 2) line indices (module docstring, step 1)."""
+def keyed_seeds(source: str, keys: np.ndarray, sides: np.ndarray, cart: CartSpec) -> Seeds:
+    """``source`` seeds (``pair`` or ``short_pair``) from (P, 4, 2) completed key points (start_L,
+    end_L, start_R, end_R) in metres and their (P, 2) line indices (module docstring, step 1)."""
     direction = keys[:, 1] - keys[:, 0] + keys[:, 3] - keys[:, 2]
     poses = pins_from_rail_centres(cart, keys.mean(axis=1), np.arctan2(direction[:, 1], direction[:, 0]))
-    return Seeds.of("short_pair", poses, sides)
+    return Seeds.of(source, poses, sides)
 
 
 def leg_pair_seeds(segments: np.ndarray, cart: CartSpec, band: float) -> Seeds:

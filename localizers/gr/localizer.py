@@ -23,12 +23,12 @@ from localizers.gr.beams import beam_model
 from localizers.gr.candidates import (
     Candidate,
     Seeds,
+    keyed_seeds,
     leg_pair_seeds,
     line_seeds,
     merge,
     min_along_d2,
     ranked,
-    short_pair_seeds,
     template_inliers,
 )
 from localizers.gr.estimation import pixel_to_metric, ransac_rigid
@@ -260,21 +260,27 @@ class GRLocalizer:
         return self._candidates(pts, prior)[0] if len(pts) >= 4 else []
 
     def _seeds(self, pts: np.ndarray, prior: PosePrior) -> tuple[Seeds, dict]:
-        """The scan's unrefined candidates (pairs; with refinement also legs and lines) and its line debug."""
+        """The scan's unrefined candidates (pairs; with refinement also short pairs, legs and lines) and its line
+        debug."""
         grid, image, act = self._features(pts, self.prior_config)
-        seeds = self._pair_seeds(act, grid)
         debug = self._line_debug(act, grid)
-        if self.params.refine:
-            short = hfd(image, grid.to_pixels(np.zeros(2)), self.leg_config)
-            segments = grid.to_metres(short.lines.reshape(-1, 2)).reshape(-1, 2, 2)
-            keys = grid.to_metres(short.keys.reshape(-1, 2)).reshape(-1, 4, 2)
-            seeds = (seeds + short_pair_seeds(keys, short.sides, self.cart)
-                     + leg_pair_seeds(segments, self.cart, self.params.band)
-                     + line_seeds(debug["lines"], prior, self.cart))
-            debug["segments"] = segments
+        if not self.params.refine:
+            return self._fitted_pair_seeds(act, grid), debug
+        short = hfd(image, grid.to_pixels(np.zeros(2)), self.leg_config)
+        segments = grid.to_metres(short.lines.reshape(-1, 2)).reshape(-1, 2, 2)
+        seeds = (keyed_seeds("pair", self._metric_keys(act, grid), act.sides, self.cart)
+                 + keyed_seeds("short_pair", self._metric_keys(short, grid), short.sides, self.cart)
+                 + leg_pair_seeds(segments, self.cart, self.params.band)
+                 + line_seeds(debug["lines"], prior, self.cart))
+        debug["segments"] = segments
         return seeds, debug
 
-    def _pair_seeds(self, act: HFDResult, grid: PixelGrid) -> Seeds:
+    @staticmethod
+    def _metric_keys(result: HFDResult, grid: PixelGrid) -> np.ndarray:
+        """(P, 4, 2) completed key points of ``result``'s kept pairs, in metres."""
+        return grid.to_metres(result.keys.reshape(-1, 2)).reshape(-1, 4, 2)
+
+    def _fitted_pair_seeds(self, act: HFDResult, grid: PixelGrid) -> Seeds:
         """One seed per rail pair of ``act`` that the RANSAC fit accepts."""
         fits = [self._fit_pair(keys, grid) for keys in act.keys]
         fitted = [(k, fit) for k, fit in enumerate(fits) if fit is not None]
