@@ -72,6 +72,9 @@ class Ros:
                             help="the units' range noise, dropout and incidence limit (a LaserScan does not carry "
                                  "them), from this lidar preset of dock_env.lidar_presets (default: CartDock's "
                                  "default lidar's)")
+        parser.add_argument("--prior-topic", default="", metavar="TOPIC",
+                            help="geometry_msgs/PoseWithCovarianceStamped of the cart in --frame (e.g. from "
+                                 "navigation): GR then chooses among candidate carts the one it expects")
         parser.add_argument("--pose-topic", default="detected_dock_pose", metavar="TOPIC",
                             help="geometry_msgs/PoseStamped of the cart's pin frame in --frame, per estimate")
         parser.add_argument("--belief-topic", default="/cart/belief", metavar="TOPIC",
@@ -88,7 +91,7 @@ class Ros:
         from experiments.ros.detect import DetectTopics, detector
 
         topics = DetectTopics(odom=args.odom, pose=args.pose_topic, belief=args.belief_topic,
-                              diagnostics=args.diagnostics_topic)
+                              diagnostics=args.diagnostics_topic, prior=args.prior_topic)
         node = detector(localizer=args.localizer, filter=args.filter, scan_topics=args.scan_topics,
                         frame=args.frame, extrinsics=args.extrinsic, deskew=not args.no_deskew, topics=topics,
                         lidar=lidar_preset(args.lidar_noise) if args.lidar_noise else None, timeout=args.timeout)

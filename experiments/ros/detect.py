@@ -1,7 +1,8 @@
 """`cartdock ros detect`: GR (or any registered scan localizer) as a live ROS 2 dock detector.
 
 Subscribes over DDS (`experiments.ros.dds`) to the LaserScan topics (sensor-data QoS), the odometry
-topic and /tf_static (latched), and sends what arrives through `experiments.ros.pipeline.ScanPipeline`,
+topic, /tf_static (latched) and optionally a prior's topic (PoseWithCovarianceStamped of C in the
+merge frame, `ScanPipeline.prior`), and sends what arrives through `experiments.ros.pipeline.ScanPipeline`,
 the path `cartdock replay` runs on a bag: each wake-up's odometry first, then its scans. The caller's
 time of a merged scan is its newest scan's header stamp, so an episode gap in the stamps resets the
 localizer as in a replay. Publishes (default QoS: reliable, keep last 10):
@@ -56,13 +57,14 @@ STATUS_NAME = "cartdock: dock detector"
 
 @dataclass(frozen=True)
 class DetectTopics:
-    """The topics `Detector` reads (``odom`` "" for none) and writes."""
+    """The topics `Detector` reads (``odom`` and ``prior`` "" for none) and writes."""
 
     scans: tuple[str, ...] = SCAN_TOPICS
     odom: str = "/odom"
     pose: str = POSE_TOPIC
     belief: str = BELIEF_TOPIC
     diagnostics: str = DIAGNOSTICS_TOPIC
+    prior: str = ""  # a PoseWithCovarianceStamped prior of C in the merge frame ("" for none)
 
 
 class Detector:
@@ -77,6 +79,8 @@ class Detector:
         for topic in topics.scans:
             node.reader(topic, idl.LaserScan, SENSOR_DATA)
         node.reader("/tf_static", idl.TFMessage, LATCHED)
+        if topics.prior:
+            node.reader(topics.prior, idl.PoseWithCovarianceStamped, DEFAULT)
         self.pose_writer = node.writer(topics.pose, idl.PoseStamped, DEFAULT)
         self.belief_writer = node.writer(topics.belief, idl.PoseWithCovarianceStamped, DEFAULT)
         self.diagnostics_writer = node.writer(topics.diagnostics, idl.DiagnosticArray, DEFAULT)
@@ -122,6 +126,8 @@ class Detector:
     def _handle(self, topic: str, sample, arrival: float, elapsed: float) -> None:
         if topic == "/tf_static":
             self.pipeline.add_static(sample)
+        elif topic == self.topics.prior:
+            self.pipeline.prior(sample)
         elif topic == self.topics.odom:
             self.pipeline.twist(sample)
             for update in self.pipeline.odometry(sample, stamp_ns(sample.header)):

@@ -14,13 +14,19 @@ taken odometry twist first, then scans, then belief updates (`ScanPipeline` docu
 3. ``odometry(odom, t_ns)``: a `controllers.BeliefStage` update (``filter``: None, "ekf", "ukf") with
    its twist, dt from the odometry stamps (the first message takes the second's) and the newest
    estimate since the last update, carried over its age (odometry stamp minus estimate stamp).
-4. A gap of more than ``RESTART_GAP`` s between merged scans (in the caller's time ``t_ns``) resets
+4. ``prior(msg)`` (live only, optional): a geometry_msgs/PoseWithCovarianceStamped of C in ``frame``
+   (e.g. from the navigation stack), handed as a `dock_env.localization.PosePrior` to a localizer
+   whose ``estimate`` takes a ``prior`` (GR: to choose among candidate carts) on every merged scan
+   until the next one. It is taken as valid at the scans that follow: a publisher keeps it current
+   as the robot moves.
+5. A gap of more than ``RESTART_GAP`` s between merged scans (in the caller's time ``t_ns``) resets
    the localizer, one between odometry stamps starts a new belief stage: a new episode
    (`experiments.ros.record` leaves a longer gap between episodes) or a new recording.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from collections.abc import Callable
@@ -31,7 +37,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from controllers.belief import BeliefStage, Pose
-from dock_env.localization import CartEstimate, make_localizer, takes_lidar
+from dock_env.geometry import Pose2D
+from dock_env.localization import CartEstimate, PosePrior, make_localizer, takes_lidar
 from dock_env.specs import CartSpec, LidarSpec
 from experiments.ros.scans import (
     NS,
@@ -39,6 +46,7 @@ from experiments.ros.scans import (
     ScanMessage,
     lidar_spec_from_scans,
     merge_scans,
+    quaternion_yaw,
     scan_message,
     stamp_ns,
     yaw_quaternion,
@@ -165,10 +173,26 @@ class ScanPipeline:
         self.pending: CartEstimate | None = None
         self.last_odom: int | None = None
         self.first: _OdometryStep | None = None  # the first odometry step of a belief, waiting for its dt
+        self.current_prior: PosePrior | None = None
+        self._takes_prior = False  # the localizer's estimate takes a prior (known once it is made)
 
     def add_static(self, message) -> None:
         """A /tf_static message (tf2_msgs/TFMessage)."""
         self.static.add(message)
+
+    def prior(self, msg) -> None:
+        """A PoseWithCovarianceStamped of C in ``frame`` becomes the prior of the scans that follow
+        (its (x, y, yaw) block of the 6x6 covariance, rows and columns 0, 1, 5). ValueError for
+        another frame or a covariance that is unknown (element 0 < 0) or not positive definite."""
+        frame = str(msg.header.frame_id).lstrip("/")
+        if frame != self.frame:
+            raise ValueError(f"prior: a pose in {frame!r}; the scans are merged into {self.frame!r}")
+        covariance = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[np.ix_([0, 1, 5], [0, 1, 5])]
+        if covariance[0, 0] < 0:
+            raise ValueError("prior: the covariance is unknown (element 0 is negative); a prior needs one")
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        self.current_prior = PosePrior(Pose2D(float(p.x), float(p.y), quaternion_yaw(q.x, q.y, q.z, q.w)),
+                                       covariance)
 
     def twist(self, odom) -> None:
         """The twist of an odometry message (nav_msgs/Odometry) becomes the de-skew twist."""
@@ -204,9 +228,14 @@ class ScanPipeline:
         self.deskewed += twist is not None
         if self.localizer is None:
             self.localizer = self._localizer(scans, extrinsics)
+            estimate_fn = getattr(self.localizer, "estimate", None)
+            self._takes_prior = estimate_fn is not None and "prior" in inspect.signature(estimate_fn).parameters
         merged = merge_scans(scans, extrinsics, twist)
         start = time.perf_counter()
-        estimate = self.localizer.estimate(merged.points)
+        if self.current_prior is not None and self._takes_prior:
+            estimate = self.localizer.estimate(merged.points, prior=self.current_prior)
+        else:
+            estimate = self.localizer.estimate(merged.points)
         ms = (time.perf_counter() - start) * 1000.0
         if isinstance(estimate, CartEstimate):
             estimate = CartEstimate(estimate.pose, estimate.covariance, estimate.debug, merged.stamp)

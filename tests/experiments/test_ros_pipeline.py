@@ -5,9 +5,12 @@ import pytest
 
 pytest.importorskip("rosbags")
 
-from dock_env.geometry import Pose2D  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+
+from dock_env.geometry import Pose2D, compose  # noqa: E402
 from experiments.ros import messages as m  # noqa: E402
 from experiments.ros.pipeline import MissingTransformError, ScanPipeline, scan_localizer  # noqa: E402
+from experiments.ros.record import record  # noqa: E402
 from experiments.ros.scans import ScanMessage  # noqa: E402
 
 
@@ -48,3 +51,41 @@ def test_truth_localizers_and_empty_topics_are_refused():
         scan_localizer("nope")
     with pytest.raises(ValueError, match="scan_topics"):
         ScanPipeline(scan_localizer("gr"), [])
+
+
+def _first_estimate(bag, prior: Pose2D | None):
+    """The estimate of the bag's first merged scan, with ``prior`` (5 cm, 0.05 rad) handed before it."""
+    pipeline = ScanPipeline(scan_localizer("gr"), ["/laser_0/scan", "/laser_1/scan"])
+    if prior is not None:
+        pipeline.prior(m.pose_with_covariance(0, "base_link", prior, np.diag([0.05**2, 0.05**2, 0.05**2])))
+    with AnyReader([bag], default_typestore=m.TYPESTORE) as reader:
+        for connection, t_ns, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == "/tf_static":
+                pipeline.add_static(msg)
+            elif connection.topic in pipeline.scan_topics:
+                localized = pipeline.scan(connection.topic, msg, t_ns)
+                if localized is not None:
+                    return localized.estimate
+    raise AssertionError("no merged scan")
+
+
+def test_a_prior_makes_gr_choose_the_cart_it_expects(tmp_path):
+    """DC: an identical cart stands 0.82 m to the target's right (C's -y). GR alone finds the target
+    ahead; told a prior at the neighbour, it returns the neighbour."""
+    record(tmp_path / "dc", scenario="DC", localizer="gr", episodes=1)
+    target = _first_estimate(tmp_path / "dc", None).pose
+    neighbour = compose(target, Pose2D(0.0, -0.82, 0.0))
+    chosen = _first_estimate(tmp_path / "dc", neighbour).pose
+    assert np.hypot(chosen.x - neighbour.x, chosen.y - neighbour.y) < 0.03
+    assert np.hypot(chosen.x - target.x, chosen.y - target.y) > 0.7
+
+
+def test_a_prior_in_another_frame_or_without_covariance_is_refused():
+    pipeline = _pipeline()
+    with pytest.raises(ValueError, match="prior: a pose in 'odom'; the scans are merged into 'base_link'"):
+        pipeline.prior(m.pose_with_covariance(0, "odom", Pose2D(1, 0, 0), np.eye(3)))
+    with pytest.raises(ValueError, match="covariance is unknown"):
+        pipeline.prior(m.pose_with_covariance(0, "base_link", Pose2D(1, 0, 0), None))
+    with pytest.raises(ValueError, match="positive definite"):
+        pipeline.prior(m.pose_with_covariance(0, "base_link", Pose2D(1, 0, 0), np.zeros((3, 3))))
