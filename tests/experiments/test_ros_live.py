@@ -74,11 +74,14 @@ def test_live_detect_gives_the_replays_estimates(bag, domain, tmp_path):
 
 
 def test_detect_errors_on_a_missing_topic_after_its_timeout(domain):
-    process = _cartdock(domain, "ros", "detect", "--timeout", "1", "--scan-topics", "/front/scan")
-    _, err = process.communicate(timeout=60)
-    assert process.returncode == 2
-    assert err.strip().startswith("cartdock: error: no message on /front/scan, /odom within 1 s on DDS domain "
-                                  f"{domain}") and "\n" not in err.strip()
+    publisher = Node(domain)
+    writer = publisher.writer("/rear/scan", idl.LaserScan, SENSOR_DATA)  # published, but not what is asked for
+    node = detector(scan_topics=["/front/scan"], timeout=1.0, domain=domain)
+    start = time.monotonic()
+    with pytest.raises(ValueError, match=f"^no message on /front/scan, /odom within 1 s on DDS domain {domain} "
+                                         "\\(topics published there: /rear/scan; ROS_DOMAIN_ID sets the domain\\)$"):
+        node.spin(lambda: time.monotonic() - start > 10)
+    assert time.monotonic() - start < 5 and writer.get_matched_subscriptions() == []
 
 
 def test_detect_errors_on_a_laser_frame_without_transform_after_its_timeout(domain):
