@@ -45,7 +45,8 @@ SETS = ("paper", "realism", "robustness")
 METHODS = ("gr/pid", "gr/pid+ekf", "gr/graceful", "gr/ppo", "cl/pid", "cl/pid+ekf", "cl/graceful", "cl/ppo")
 RETRIES = (0, 3)  # max_retries: off, Nav2's default
 DEFAULT_N = 2  # robustness draws per family by default (34 trials per method); the suite's own default is 16
-COST = {"default": (1552, 17), "full": (5360, 55)}  # (trials, minutes on 2 jobs here), measured for --help
+# (trials, minutes on 2 jobs here) for --help: the default run measured (861 s), the full one at its rate
+COST = {"default": (1552, 15), "full": (5360, 50)}
 SUMMARY_JSON, TABLE_MD, FIGURE = "docking.json", "docking.md", "docking_success.png"
 
 
@@ -124,7 +125,8 @@ def summarize(trials: pd.DataFrame) -> dict:
     """``{"sets", "methods", "retries", "cells": {set: {method: {str(max_retries): cell}}}, "targets"}``."""
     df = trials.assign(set=trial_set(trials), max_retries=max_retries(trials),
                        method=trials["localizer"] + "/" + trials["controller"])
-    sets, methods = [s for s in SETS if (df["set"] == s).any()], unique(df["method"])
+    sets = [s for s in SETS if (df["set"] == s).any()]
+    methods = sorted(unique(df["method"]), key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
     retries = sorted(int(r) for r in df["max_retries"].unique())
     cells: dict[str, dict[str, dict[str, dict]]] = {}
     for (name, method, r), g in df.groupby(["set", "method", "max_retries"], sort=False):
