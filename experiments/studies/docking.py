@@ -214,7 +214,11 @@ def success_figure(summary: dict):
             if ax is axes[0]:
                 bars.set_label("retries off" if r == 0 else f"max_retries {r}")
                 handles.append(bars)
+        for i, m in enumerate(methods):
+            if not summary["cells"].get(name, {}).get(m):
+                ax.text(i, 5, "not run", ha="center", va="bottom", fontsize=7, color="0.4")
         ax.set_xticks(range(len(methods)), methods, fontsize=8)
+        ax.set_xlim(-0.5, len(methods) - 0.5)
         ax.set_ylim(0, 118)
         ax.set_yticks([0, 25, 50, 75, 100])
         ax.set_ylabel("success [%]", fontsize=9)
