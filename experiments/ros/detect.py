@@ -15,7 +15,9 @@ localizer as in a replay. Publishes (default QoS: reliable, keep last 10):
 
 The pose is C (the pin frame) in ``frame``, stamped with the merged scan's stamp: what Nav2's
 ``SimpleNonChargingDock`` takes from an external detector (``use_external_detection_pose``).
-The diagnostic's status is OK with an estimate, WARN without; its values: ``scans`` and ``estimates``
+Before the first merged scan the diagnostic comes every 0.5 s: "listening" (OK) once every
+subscribed sensor topic has a matched publisher, "waiting for publishers" (WARN) before. After it,
+the diagnostic's status is OK with an estimate, WARN without; its values: ``scans`` and ``estimates``
 (counts so far), ``stamp_ns`` (the merged scan's), ``n_points``, ``loc_ms`` (the localizer),
 ``latency_ms`` (from the arrival of the scan that completed the set to the pose's publication, or to
 the diagnostic when there is no estimate) and ``rate_hz`` (merged scans per second over the last 10).
@@ -53,6 +55,8 @@ from experiments.ros.scans import NS, stamp_ns
 POSE_TOPIC, BELIEF_TOPIC, DIAGNOSTICS_TOPIC = "detected_dock_pose", "/cart/belief", "/diagnostics"
 SCAN_TOPICS = ("/laser_0/scan", "/laser_1/scan")  # what `cartdock ros sim` and `cartdock record` publish
 STATUS_NAME = "cartdock: dock detector"
+LISTENING = "listening"  # the status before the first scan once every sensor topic has a publisher
+IDLE_STATUS_PERIOD = 0.5  # s between statuses before the first merged scan
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,7 @@ class Detector:
         self.scans = self.estimates = 0
         self.latencies_ms: list[float] = []
         self._recent: deque[float] = deque(maxlen=10)  # monotonic times of the last merged scans
+        self._last_idle_status = -math.inf
 
     def spin(self, stop: Callable[[], bool] = lambda: False, ready: Callable[[], None] = lambda: None) -> dict:
         """Call ``ready()``, then handle messages until ``stop()`` (or KeyboardInterrupt, which ends it
@@ -102,6 +107,8 @@ class Detector:
                     self.seen.add(topic)
                     self._handle(topic, sample, arrival, time.monotonic() - started)
                 self._check_topics(time.monotonic() - started)
+                if self.scans == 0:
+                    self._waiting()
         except KeyboardInterrupt:
             pass
         return self.summary()
@@ -112,6 +119,20 @@ class Detector:
                 "latency_ms_median": float(np.median(latencies)) if len(latencies) else math.nan,
                 "latency_ms_p95": float(np.percentile(latencies, 95)) if len(latencies) else math.nan,
                 "lidar": self.pipeline.lidar_info}
+
+    def _waiting(self) -> None:
+        """Before the first merged scan: a status every ``IDLE_STATUS_PERIOD`` s, "listening" once every
+        subscribed sensor topic has a publisher matched (from then on no scan of theirs is dropped as
+        coming from an unknown writer), else "waiting for publishers"."""
+        now = time.monotonic()
+        if now - self._last_idle_status < IDLE_STATUS_PERIOD:
+            return
+        self._last_idle_status = now
+        topics = [*self.topics.scans, *([self.topics.odom] if self.topics.odom else [])]
+        matched = all(self.node.readers[t].get_matched_publications() for t in topics)
+        text = LISTENING if matched else "waiting for publishers"
+        self.diagnostics_writer.write(idl.to_idl(m.diagnostics(0, STATUS_NAME, 0 if matched else 1, text,
+                                                               {"scans": 0, "estimates": 0})))
 
     def _check_topics(self, elapsed: float) -> None:
         if elapsed <= self.timeout:
@@ -181,7 +202,8 @@ def detector(localizer: str = "gr", filter: str | None = None, scan_topics: Sequ
 
 
 class DetectionListener:
-    """The other end of a `Detector`: its poses and diagnostics as they arrive, and a lock-step wait.
+    """The other end of a `Detector`: its poses and merged scans' diagnostics as they arrive, and the
+    lock-step waits (``wait_listening`` before the first scan is sent, ``wait_for_scans`` after each).
 
     ``expect(topics)`` counts the merged scans a detector on ``scan_topics`` makes from scans published
     on ``topics`` (a set completes when every topic has a new scan, as in `ScanPipeline.scan`);
@@ -193,7 +215,8 @@ class DetectionListener:
         node.reader(self.topics.pose, idl.PoseStamped, DEFAULT)
         node.reader(self.topics.diagnostics, idl.DiagnosticArray, DEFAULT)
         self.poses: list[idl.PoseStamped] = []
-        self.diagnostics: list[dict[str, str]] = []
+        self.diagnostics: list[dict[str, str]] = []  # the merged scans' diagnostic values
+        self.listening = False  # the detector said it listens to every sensor topic
         self.expected = 0
         self._pending: set[str] = set()
 
@@ -209,8 +232,21 @@ class DetectionListener:
             if topic == self.topics.pose:
                 self.poses.append(sample)
             elif topic == self.topics.diagnostics:
-                self.diagnostics.extend({v.key: v.value for v in s.values} for s in sample.status
-                                        if s.name == STATUS_NAME)
+                for status in (s for s in sample.status if s.name == STATUS_NAME):
+                    values = {v.key: v.value for v in status.values}
+                    if "stamp_ns" in values:  # a merged scan's
+                        self.diagnostics.append(values)
+                    self.listening = self.listening or status.message == LISTENING
+
+    def wait_listening(self, timeout: float) -> None:
+        """Wait until the detector says it listens to every sensor topic (ValueError after ``timeout`` s):
+        a best-effort scan sent before its reader knows the writer would be dropped."""
+        deadline = time.monotonic() + timeout
+        while not self.listening:
+            if time.monotonic() > deadline:
+                raise ValueError(f"the detector did not report listening within {timeout:g} s (DDS domain "
+                                 f"{self.node.domain})")
+            self.poll(0.05)
 
     def reported(self) -> int:
         return int(self.diagnostics[-1]["scans"]) if self.diagnostics else 0

@@ -59,6 +59,7 @@ def detect_bag(bag: str | Path, domain: int, args: Sequence[str] = (), topics: D
         player = BagPlayer(node, bag, [*topics.scans, topics.odom, "/tf_static"])
         node.wait_for_readers(list(player.writers.values()), timeout)
         node.wait_for_writers(timeout)
+        listener.wait_listening(timeout)
 
         def step(group) -> None:
             listener.expect([topic for topic, _ in group])

@@ -52,8 +52,9 @@ class PidNode:
         self.odometry = node.reader(self.topics.odom, idl.Odometry, SENSOR_DATA)
         self.listener = DetectionListener(node, self.topics)
         self.status = node.reader(STATUS_TOPIC, idl.DiagnosticArray, DEFAULT) if lockstep else None
-        if lockstep:  # the simulator starts when it sees the command writer: every reader is matched by then
+        if lockstep:  # the simulator starts when it sees the command writer: every reader listens by then
             node.wait_for_writers(timeout)
+            self.listener.wait_listening(timeout)
         self.cmd = node.writer(cmd_topic, idl.Twist, DEFAULT)
         self.used_poses = 0  # poses acted on
         self.last_stamp: int | None = None
