@@ -162,6 +162,14 @@ class BatchedController:
             return None
         return Pose2D(*self._slots[0].belief.pose)
 
+    @property
+    def belief_covariance(self) -> np.ndarray | None:
+        """The 3x3 covariance of ``belief`` (x, y, yaw of C in R) when the first slot's belief stage
+        filters, else None (raw beliefs carry none)."""
+        if not self._slots or self._slots[0].belief.filter is None:
+            return None
+        return self._slots[0].belief.filter.covariance
+
     def observation_batch(self, observation) -> tuple[np.ndarray, bool]:
         """`checked_observation` of ``observation`` (a goal-mode Dict: its ``"observation"``) against the
         bound env's space; ValueError if unbound."""

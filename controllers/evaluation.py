@@ -10,6 +10,7 @@ from dock_env.geometry import Pose2D
 from dock_env.localization_stage import localization_stage
 
 _NAN_POSE = (np.nan, np.nan, np.nan)
+_NAN_COVARIANCE = np.full((3, 3), np.nan)
 
 
 def _row(pose: Pose2D | None) -> tuple[float, float, float]:
@@ -28,7 +29,8 @@ class TrialResult:
     env's timeout ended the episode); NaN when the trial was cut before that (``max_steps``, or a
     TimeLimit shorter than the task's). ``pin_errors``: the robot in C at the end. ``loc_ms``: the
     localizer's measured wall time per observation, ms (the stage's ``last_loc_ms``; 0 without a
-    new scan or for the oracle).
+    new scan or for the oracle). ``belief_covariances``: the controller's ``belief_covariance``
+    (3x3 per observation; NaN: none, as for raw beliefs and controllers without one).
     """
 
     success: bool
@@ -45,6 +47,7 @@ class TrialResult:
     beliefs: np.ndarray
     actions: np.ndarray
     loc_ms: np.ndarray
+    belief_covariances: np.ndarray
 
     @property
     def estimate_errors(self) -> np.ndarray:
@@ -54,6 +57,16 @@ class TrialResult:
     @property
     def belief_errors(self) -> np.ndarray:
         return _pose_difference(self.beliefs, self.truth_cart)
+
+    @property
+    def belief_nees(self) -> np.ndarray:
+        """e^T P^-1 e per observation, e the belief's error and P its covariance (NaN without either):
+        chi-square with 3 degrees of freedom for a consistent filter."""
+        errors, covariances = self.belief_errors, self.belief_covariances
+        nees = np.full(len(errors), np.nan)
+        for k in np.flatnonzero(np.isfinite(errors).all(axis=1) & np.isfinite(covariances).all(axis=(1, 2))):
+            nees[k] = float(errors[k] @ np.linalg.solve(covariances[k], errors[k]))
+        return nees
 
 
 def _pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -108,6 +121,7 @@ class TrialRecorder:
         self.raw: list = []
         self.loc_ms: list = []
         self.beliefs: list = []
+        self.covariances: list = []
         self.actions: list = []
 
     def record(self, info) -> None:
@@ -118,6 +132,8 @@ class TrialRecorder:
 
     def act(self, controller, action) -> None:
         self.beliefs.append(_row(getattr(controller, "belief", None)))
+        covariance = getattr(controller, "belief_covariance", None)
+        self.covariances.append(_NAN_COVARIANCE if covariance is None else np.asarray(covariance, dtype=float))
         self.actions.append(np.asarray(action, dtype=float).reshape(2))
 
     def result(self, info, success: bool, collided: bool, terminated: bool, final_phase: str,
@@ -125,8 +141,10 @@ class TrialRecorder:
         """The `TrialResult` of the steps recorded; ``info``: the last step's."""
         steps = len(self.actions)
         beliefs = [*self.beliefs, self.beliefs[-1] if self.beliefs else _NAN_POSE]
+        covariances = [*self.covariances, self.covariances[-1] if self.covariances else _NAN_COVARIANCE]
         return TrialResult(
             success=success, collided=collided, terminated=terminated, steps=steps, final_phase=final_phase,
             stop_errors=stop_errors, pin_errors=_row(info["pin_errors"]), times=np.arange(steps + 1) * self.dt,
             truth_in_stop=np.array(self.truth), truth_cart=np.array(self.cart), raw_estimates=np.array(self.raw),
-            beliefs=np.array(beliefs), actions=np.array(self.actions).reshape(-1, 2), loc_ms=np.array(self.loc_ms))
+            beliefs=np.array(beliefs), actions=np.array(self.actions).reshape(-1, 2), loc_ms=np.array(self.loc_ms),
+            belief_covariances=np.array(covariances).reshape(-1, 3, 3))

@@ -184,10 +184,10 @@ def realism_estimators_table(folder: Path) -> list[str]:
         return f"{_num(getattr(r, f'median_abs_{name}'), digits)} / {_num(getattr(r, f'max_abs_{name}'), digits)}"
 
     rows = [[r.variant, "yes" if str(r.prior).lower() in ("true", "1") else "no", r.controller,
-             f"{r.docked}/{r.n}", pair(r, "x_mm", 1), pair(r, "y_mm", 1), pair(r, "yaw_deg", 2), r.lost_vs_raw]
-            for r in t.itertuples()]
+             f"{r.docked}/{r.n}", pair(r, "x_mm", 1), pair(r, "y_mm", 1), pair(r, "yaw_deg", 2), r.lost_vs_raw,
+             _num(r.nees_mean, 1), _num(r.nees_within_95, 2)] for r in t.itertuples()]
     return _table(["profile", "prior", "controller", "docked", "\\|x\\| mm median / max", "\\|y\\| mm median / max",
-                   "\\|yaw\\| deg median / max", "lost vs raw"], rows)
+                   "\\|yaw\\| deg median / max", "lost vs raw", "NEES (3)", "NEES within 95 % (0.95)"], rows)
 
 
 def sensitivity_table(folder: Path) -> list[str]:

@@ -11,6 +11,7 @@ import sys
 from dataclasses import asdict
 
 import numpy as np
+from scipy.stats import chi2
 
 import controllers
 from controllers import belief
@@ -21,13 +22,23 @@ TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller",
                  "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",
                  "steps", "time_to_stop_s", "est_rate", "est_y_jitter_mm", "est_yaw_jitter_deg",
                  "belief_y_jitter_mm", "belief_yaw_jitter_deg", "loc_ms_median", "profile", "deskew",
-                 "start_distance_m", "variant", "prior"]
+                 "start_distance_m", "variant", "prior", "belief_nees_mean", "belief_nees_within_95"]
 # a docking trial's columns besides those (TrialSpec.docking; controllers.docking.DockingResult); times in sim s
 DOCKING_COLUMNS = ["docking", "attempts", "attempt_s", "dock_time_s", "retry_cost_s", "first_success",
                    "failure_reason", "dock_state"]
+NEES_95 = float(chi2.ppf(0.95, 3))  # 7.81: a consistent belief's NEES lies below it 95 % of the time
 TRAJECTORY_COLUMNS = ["trial_id", "scenario", "localizer", "controller", "t_s", "x_mm", "y_mm", "yaw_deg",
                       "est_x_mm", "est_y_mm", "est_yaw_deg"]
 
+
+
+def _consistency(nees: np.ndarray) -> dict:
+    """The belief's mean NEES over the trial and the share of its steps within the chi-square (3 dof)
+    95 % bound, 7.81 (0.95 for a consistent filter); NaN for a belief without a covariance."""
+    finite = nees[np.isfinite(nees)]
+    if not len(finite):
+        return {"belief_nees_mean": float("nan"), "belief_nees_within_95": float("nan")}
+    return {"belief_nees_mean": float(finite.mean()), "belief_nees_within_95": float(np.mean(finite <= NEES_95))}
 
 
 def _jitter(errors: np.ndarray) -> float:
@@ -69,7 +80,7 @@ def run_one(spec: TrialSpec) -> dict:
         "belief_yaw_jitter_deg": math.degrees(_jitter(belief_err[:, 2])),
         "loc_ms_median": float(np.median(finite_ms)) if len(finite_ms) else 0.0,
         "profile": spec.profile, "deskew": spec.deskew, "start_distance_m": spec.start_distance,
-        "variant": spec.variant, "prior": spec.prior,
+        "variant": spec.variant, "prior": spec.prior, **_consistency(result.belief_nees),
     }
     if docking is not None:
         row |= docking_columns(spec.docking, docking)

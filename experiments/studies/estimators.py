@@ -5,8 +5,12 @@ navigation prior: the realism study's answer to the mission's question (`estimat
 The trials are the realism study's GR trials (`experiments.studies.realism`); every estimator of a
 profile variant and prior arm runs on the same seeds as raw GR (``pid``), so the comparison is
 paired. Per (variant, prior, controller): success with its Wilson 95 % interval, the median and the
-largest |x|, |y|, |yaw| at the stop over the docked trials, and ``lost_vs_raw``: the trials raw GR
-docked and this estimator did not (a filter must never cost a trial raw GR docks).
+largest |x|, |y|, |yaw| at the stop over the docked trials, ``lost_vs_raw``: the trials raw GR
+docked and this estimator did not (a filter must never cost a trial raw GR docks), and the
+belief's consistency over all its trials: ``nees_mean``, the mean of the trials' mean NEES (3 for
+a consistent filter), and ``nees_within_95``, the mean share of steps whose NEES lies within the
+chi-square 95 % bound (0.95 for a consistent filter); NaN for raw GR, whose belief has no
+covariance (`experiments.runner.trial`).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ RAW = "pid"  # the controller on raw GR estimates every estimator is compared wi
 KEYS = ["variant", "prior", "controller"]
 MEASURES = ("success_pct", "success_low_pct", "success_high_pct", "median_abs_x_mm", "max_abs_x_mm",
             "median_abs_y_mm", "max_abs_y_mm", "median_abs_yaw_deg", "max_abs_yaw_deg")
-COLUMNS = [*KEYS, "n", "docked", *MEASURES, "lost_vs_raw"]
+COLUMNS = [*KEYS, "n", "docked", *MEASURES, "lost_vs_raw", "nees_mean", "nees_within_95"]
 #: (median column, max column, label, tolerance key) of the error panels.
 _PANELS = (("median_abs_x_mm", "max_abs_x_mm", "|x| at the stop [mm]", "x_err_mm"),
            ("median_abs_y_mm", "max_abs_y_mm", "|y| at the stop [mm]", "y_err_mm"),
@@ -46,23 +50,24 @@ def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame
     table = outcome_table(gr, KEYS)
     pair = ["variant", "prior", "scenario", "start_y_mm", "start_yaw_deg", "rep"]
     raw = gr[gr["controller"] == RAW].set_index(pair)["success"].astype(bool)
-    lost = []
+    lost, nees, within = [], [], []
     for r in table.itertuples():
         mine = gr[(gr["variant"] == r.variant) & (gr["prior"] == r.prior) & (gr["controller"] == r.controller)]
         raw_docked = raw.reindex(mine.set_index(pair).index)
         lost.append(int((raw_docked.fillna(False).to_numpy(bool) & ~mine["success"].astype(bool).to_numpy()).sum()))
+        nees.append(_mean(mine, "belief_nees_mean"))
+        within.append(_mean(mine, "belief_nees_within_95"))
     order = {name: k for k, name in enumerate(dict.fromkeys([RAW, *gr["controller"]]))}
-    table = table.assign(lost_vs_raw=lost, _c=table["controller"].map(order))
+    table = table.assign(lost_vs_raw=lost, nees_mean=nees, nees_within_95=within, _c=table["controller"].map(order))
     return table.sort_values(["variant", "prior", "_c"], kind="stable")[COLUMNS].reset_index(drop=True)
 
 
-def best_estimator(table: pd.DataFrame, variant: str, prior: bool) -> str | None:
-    """The controller of (variant, prior) that docks the most, then has the smallest largest |x|."""
-    rows = table[(table["variant"] == variant) & (table["prior"] == prior)]
-    if rows.empty:
-        return None
-    ranked = rows.assign(_x=rows["max_abs_x_mm"].fillna(np.inf)).sort_values(["docked", "_x"], ascending=[False, True])
-    return str(ranked.iloc[0]["controller"])
+def _mean(rows: pd.DataFrame, column: str) -> float:
+    """The mean of a column over the rows where it is finite (NaN if the column is missing or none is)."""
+    if column not in rows.columns:
+        return float("nan")
+    values = pd.to_numeric(rows[column], errors="coerce").dropna()
+    return float(values.mean()) if len(values) else float("nan")
 
 
 def plot_estimators(table: pd.DataFrame, out_path: str | os.PathLike[str]) -> Path:

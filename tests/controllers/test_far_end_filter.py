@@ -105,3 +105,25 @@ def test_the_env_view_reaches_the_filter_through_bind():
     pid.predict(env.reset(seed=0)[0])
     assert pid._slots[0].belief.filter.view.mouth_x == pytest.approx(-0.5)
     env.close()
+
+
+def test_the_trials_belief_nees_is_the_quadratic_form_of_its_error():
+    from controllers.evaluation import TrialResult
+
+    truth = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    beliefs = np.array([[1.01, 0.0, 0.0], [1.0, 0.02, 0.01], [np.nan] * 3])
+    cov = np.array([np.diag([1e-4, 1e-4, 1e-4]), np.diag([1e-4, 4e-4, 1e-4]), np.full((3, 3), np.nan)])
+    empty = np.zeros((3, 3))
+    result = TrialResult(True, False, True, 2, "stop", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), np.arange(3) * 0.1,
+                         empty, truth, empty, beliefs, np.zeros((2, 2)), np.zeros(3), cov)
+    # 0.01^2 / 1e-4 = 1; 0.02^2 / 4e-4 + 0.01^2 / 1e-4 = 1 + 1 = 2; no belief: NaN
+    np.testing.assert_allclose(result.belief_nees, [1.0, 2.0, np.nan])
+
+
+def test_a_trials_consistency_columns_count_the_steps_under_the_bound():
+    from experiments.runner.trial import NEES_95, _consistency
+
+    assert NEES_95 == pytest.approx(7.8147, abs=1e-4)  # chi2.ppf(0.95, 3), from tables
+    row = _consistency(np.array([1.0, 10.0, np.nan, 3.0, 8.0]))
+    assert row == {"belief_nees_mean": pytest.approx(5.5), "belief_nees_within_95": 0.5}
+    assert all(math.isnan(v) for v in _consistency(np.array([np.nan])).values())

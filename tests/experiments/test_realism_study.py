@@ -120,3 +120,16 @@ def test_the_estimator_table_counts_by_hand_and_pairs_each_estimator_with_raw_gr
     assert (mine["median_abs_x_mm"], mine["max_abs_x_mm"]) == (3.0, 4.0)
     assert table.loc[("paper-deskew", True, "pid"), "docked"] == 1
     assert len(table) == 3
+    assert table["nees_mean"].isna().all()  # these rows carry no belief NEES
+
+
+def test_the_estimator_table_averages_the_trials_nees():
+    rows = [{"profile": "ideal", "deskew": False, "localizer": "gr", "controller": c, "prior": False,
+             "scenario": "SC", "start_y_mm": 0.0, "start_yaw_deg": 0.0, "rep": rep, "success": True,
+             "x_err_mm": 1.0, "y_err_mm": 1.0, "yaw_err_deg": 0.1, "belief_nees_mean": nees,
+             "belief_nees_within_95": within}
+            for c, rep, nees, within in (("pid", 0, float("nan"), float("nan")), ("pid+ekf", 0, 2.0, 1.0),
+                                         ("pid+ekf", 1, 6.0, 0.8))]
+    table = estimator_table(pd.DataFrame(rows)).set_index("controller")
+    assert math.isnan(table.loc["pid", "nees_mean"])
+    assert table.loc["pid+ekf", ["nees_mean", "nees_within_95"]].tolist() == pytest.approx([4.0, 0.9])
