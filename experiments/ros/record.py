@@ -138,7 +138,7 @@ def write_static(sink, spec: LidarSpec, t_ns: int = 0) -> None:
                qos=m.LATCHED)
 
 
-def _episode_start(episode: int) -> tuple[int, int, tuple[float, float]]:
+def episode_start(episode: int) -> tuple[int, int, tuple[float, float]]:
     """(start index, repetition, start offset) of episode ``episode``: the paper's starts in turn."""
     start, rep = episode % len(PAPER_START_OFFSETS), episode // len(PAPER_START_OFFSETS)
     return start, rep, PAPER_START_OFFSETS[start]
@@ -174,7 +174,7 @@ def record(out: str | os.PathLike, scenario: str = "SC", localizer: str = "gr", 
         with writer:
             write_static(sink, spec)
             for episode in range(episodes):
-                start, rep, start_offset = _episode_start(episode)
+                start, rep, start_offset = episode_start(episode)
                 trial = trial_seed(seed, "paper", scenario, start, rep)
                 env = gym.make(dock_env.ENV_ID, scenario=scenario, localizer=localizer, lidar=spec, deskew=deskew,
                                front_end=LaserScanFrontEnd(spec, offset))

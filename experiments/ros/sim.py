@@ -45,7 +45,7 @@ from dock_env.specs import LidarSpec
 from experiments.ros import idl
 from experiments.ros import messages as m
 from experiments.ros.dds import DEFAULT, LATCHED, SENSOR_DATA, Node, take_samples
-from experiments.ros.record import EPISODE_GAP, ODOM_TOPIC, EpisodeRecorder, _episode_start, scan_topic, write_static
+from experiments.ros.record import EPISODE_GAP, ODOM_TOPIC, EpisodeRecorder, episode_start, scan_topic, write_static
 from experiments.ros.scans import laser_frame, to_ns
 from experiments.runner.spec import trial_seed
 
@@ -133,12 +133,13 @@ class Simulator:
         return results
 
     def _episode(self, episode: int) -> Episode:
-        start, rep, start_offset = _episode_start(episode)
+        start, rep, start_offset = episode_start(episode)
         seed = trial_seed(self.seed, "paper", self.scenario, start, rep)
         env = gym.make(dock_env.ENV_ID, scenario=self.scenario, localizer=None, lidar=self.lidar, **self.env_options)
         base = cast(CartDockEnv, env.unwrapped)
         recorder = EpisodeRecorder(env, self.sink, None, self.offset)
         _, info = recorder.reset(seed=seed, options={"start_offset": start_offset})
+        self.twist = (0.0, 0.0)  # no command of an earlier episode carries over
         self._status(recorder, info, 0, "running")
         steps, done, wall = 0, False, time.monotonic()
         while not done:
