@@ -3,7 +3,10 @@
 The paper's GR keeps one rail pair, the one whose descriptors are nearest the reference's. In a bay
 with two identical carts, or with pallets and walls that form the same line pairs as rails, that
 pair can belong to the wrong object; with a rail partly hidden there may be no pair at all. Given a
-prior, the expected pin pose mu in R with covariance Sigma (`dock_env.localization.PosePrior`):
+prior, the expected pin pose mu in R with covariance Sigma (`dock_env.localization.PosePrior`),
+the paper's estimate is kept when it passes the gate of step 4: that pair is then the cart the
+prior expects, found at the cost of GR without a prior (`localizers.gr.localizer`). When it is
+missing or the gate rejects it, every candidate is searched:
 
 1. Candidates, each a pin pose in R (frame C; ``rail_centre`` maps it to the rail centre):
    * ``pair``: every rail pair that passes the geometric filter. With refinement, which replaces

@@ -160,7 +160,10 @@ class GRLocalizer:
     ``faithful_pose`` the paper's estimate and, when refining, ``refine`` (what evidence fixed the
     along-rail position).
 
-    With a prior (`localizers.gr.candidates`): ``lines`` and ``kept`` as above, ``segments`` the
+    With a prior, when the estimate without it passes the prior's gate it is the estimate, its
+    ``debug`` as above plus ``prior``, ``gate`` and ``source`` = ``"matched"``: the cart the prior
+    expects, found by the paper's own pair at the cost of GR without a prior. Otherwise
+    (`localizers.gr.candidates`): ``lines`` and ``kept`` as above, ``segments`` the
     short-segment pass's lines, ``candidates`` one dict per candidate (``pose``, ``seed`` its
     unrefined pose, ``source``, ``lines``, ``merged``, ``inliers``, ``d2``, ``refined``,
     ``passed``; only those tried before the estimate are refined, the rest keep their seed),
@@ -207,16 +210,26 @@ class GRLocalizer:
 
     def estimate(self, points, prior: PosePrior | None = None) -> CartEstimate | None:
         """The cart in ``points`` ((N, 2) metres, frame R), or None. Without ``prior``: the paper's GR
-        (its one best-matching rail pair), refined. With it: the best-supported candidate that the
-        prior's gate admits (`localizers.gr.candidates`), with ``debug["candidates"]``."""
+        (its one best-matching rail pair), refined. With it: that estimate if the prior's gate admits
+        it, else the best-supported candidate the gate admits (`localizers.gr.candidates`), with
+        ``debug["candidates"]``."""
         if prior is not None and not isinstance(prior, PosePrior):
             raise ValueError(f"prior must be a PosePrior or None, got {type(prior).__name__}")
         p = self.params
         pts = clean_points(points, p.max_range, p.max_points)
         if len(pts) < 4:
             return None
-        if prior is not None:
-            return self._estimate_with_prior(pts, prior)
+        matched = self._matched(pts)
+        if prior is None:
+            return matched
+        if matched is not None and prior.mahalanobis2(matched.pose) <= self.gate:
+            matched.debug.update({"prior": prior, "gate": self.gate, "source": "matched"})
+            return matched
+        return self._estimate_with_prior(pts, prior)
+
+    def _matched(self, pts: np.ndarray) -> CartEstimate | None:
+        """The paper's GR on cleaned points: its best-matching rail pair, fitted and (refining) refined."""
+        p = self.params
         grid, _, act = self._features(pts, self.config)
         ref = self.reference.features
         best, _ = match_descriptors(act.descriptors[act.kept], ref.descriptors[ref.kept])

@@ -177,9 +177,22 @@ def test_gr_with_the_prior_beats_a_template_icp_with_the_same_prior(case):
 
 
 # ------------------------------------------------------------------ the candidates and the gate
+def test_with_a_prior_the_papers_pair_is_kept_where_the_gate_admits_it():
+    """A single cart in front of the robot: the paper's pair is the cart, the prior admits it, and GR
+    with the prior returns it as found without the prior; its error is within the docking tolerance."""
+    sim, rng = ScanSimulator("SC"), np.random.default_rng(5)
+    gr = localizers.make("gr")
+    for _ in range(10):
+        s = sim.scan(sim.pose_before_mouth(1.36, (rng.uniform(-0.05, 0.05), math.radians(rng.uniform(-10, 10)))), rng)
+        est = gr.estimate(s.points, prior=navigation_prior(s.truth, 1.36, rng))
+        assert est.debug["source"] == "matched" and est.pose == gr.estimate(s.points).pose
+        assert outcome(est, s.truth, CART) == "within"
+
+
 def test_debug_lists_every_candidate_and_the_chosen_one_wins():
     s = scans("decoy_at_range", 1.0, 60)[0]
     est = estimates("decoy_at_range", 1.0, True, "gr", 60)[0]
+    assert est.debug["source"] != "matched"  # the paper's pair is missing or off the prior: the candidates decide
     cands = est.debug["candidates"]
     chosen = cands[est.debug["chosen"]]
     assert set(chosen) >= {"pose", "seed", "source", "lines", "merged", "inliers", "d2", "passed"}
