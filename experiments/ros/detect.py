@@ -3,7 +3,9 @@
 Subscribes over DDS (`experiments.ros.dds`) to the LaserScan topics (sensor-data QoS), the odometry
 topic, /tf_static (latched) and optionally a prior's topic (PoseWithCovarianceStamped of C in the
 merge frame, `ScanPipeline.prior`), and sends what arrives through `experiments.ros.pipeline.ScanPipeline`,
-the path `cartdock replay` runs on a bag: each wake-up's odometry first, then its scans. The caller's
+the path `cartdock replay` runs on a bag, in replay's order within what one wake-up takes:
+/tf_static and the prior, the newest odometry's twist, then the scans, then a belief update per
+odometry message. The caller's
 time of a merged scan is its newest scan's header stamp, so an episode gap in the stamps resets the
 localizer as in a replay. Publishes (default QoS: reliable, keep last 10):
 
@@ -78,13 +80,14 @@ class Detector:
         if not (math.isfinite(timeout) and timeout > 0):
             raise ValueError(f"timeout must be > 0 s, got {timeout!r}")
         self.node, self.pipeline, self.topics, self.timeout = node, pipeline, topics, timeout
+        # a wake-up's samples come reader by reader in this order: transforms and prior before the scans
+        node.reader("/tf_static", idl.TFMessage, LATCHED)
+        if topics.prior:
+            node.reader(topics.prior, idl.PoseWithCovarianceStamped, DEFAULT)
         if topics.odom:
             node.reader(topics.odom, idl.Odometry, SENSOR_DATA)
         for topic in topics.scans:
             node.reader(topic, idl.LaserScan, SENSOR_DATA)
-        node.reader("/tf_static", idl.TFMessage, LATCHED)
-        if topics.prior:
-            node.reader(topics.prior, idl.PoseWithCovarianceStamped, DEFAULT)
         self.pose_writer = node.writer(topics.pose, idl.PoseStamped, DEFAULT)
         self.belief_writer = node.writer(topics.belief, idl.PoseWithCovarianceStamped, DEFAULT)
         self.diagnostics_writer = node.writer(topics.diagnostics, idl.DiagnosticArray, DEFAULT)
@@ -103,9 +106,16 @@ class Detector:
             while not stop():
                 batch = self.node.take(0.1)
                 arrival = time.perf_counter()
+                self.seen.update(topic for topic, _ in batch)
+                odometry = [sample for topic, sample in batch if topic == self.topics.odom]
+                if odometry:
+                    self.pipeline.twist(odometry[-1])
                 for topic, sample in batch:
-                    self.seen.add(topic)
-                    self._handle(topic, sample, arrival, time.monotonic() - started)
+                    if topic != self.topics.odom:
+                        self._handle(topic, sample, arrival, time.monotonic() - started)
+                for sample in odometry:
+                    for update in self.pipeline.odometry(sample, stamp_ns(sample.header)):
+                        self._belief(update)
                 self._check_topics(time.monotonic() - started)
                 if self.scans == 0:
                     self._waiting()
@@ -149,10 +159,6 @@ class Detector:
             self.pipeline.add_static(sample)
         elif topic == self.topics.prior:
             self.pipeline.prior(sample)
-        elif topic == self.topics.odom:
-            self.pipeline.twist(sample)
-            for update in self.pipeline.odometry(sample, stamp_ns(sample.header)):
-                self._belief(update)
         else:
             try:
                 localized = self.pipeline.scan(topic, sample, stamp_ns(sample.header))
