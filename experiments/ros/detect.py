@@ -96,6 +96,7 @@ class Detector:
         self.latencies_ms: list[float] = []
         self._recent: deque[float] = deque(maxlen=10)  # monotonic times of the last merged scans
         self._last_idle_status = -math.inf
+        self._deferred: int | None = None  # the time of complete scans waiting for their transforms
 
     def spin(self, stop: Callable[[], bool] = lambda: False, ready: Callable[[], None] = lambda: None) -> dict:
         """Call ``ready()``, then handle messages until ``stop()`` (or KeyboardInterrupt, which ends it
@@ -157,17 +158,27 @@ class Detector:
     def _handle(self, topic: str, sample, arrival: float, elapsed: float) -> None:
         if topic == "/tf_static":
             self.pipeline.add_static(sample)
+            deferred = self._deferred
+            if deferred is not None:  # scans that waited for these transforms
+                self._scan(lambda: self.pipeline.merge(deferred), deferred, arrival, elapsed)
         elif topic == self.topics.prior:
             self.pipeline.prior(sample)
         else:
-            try:
-                localized = self.pipeline.scan(topic, sample, stamp_ns(sample.header))
-            except MissingTransformError:
-                if elapsed > self.timeout:
-                    raise
-                return  # /tf_static not in yet: wait for it, up to the timeout
-            if localized is not None:
-                self._publish(localized, arrival)
+            t_ns = stamp_ns(sample.header)
+            self._scan(lambda: self.pipeline.scan(topic, sample, t_ns), t_ns, arrival, elapsed)
+
+    def _scan(self, step: Callable[[], Localized | None], t_ns: int, arrival: float, elapsed: float) -> None:
+        """Run a pipeline scan step; one that lacks a transform waits for /tf_static, up to the timeout."""
+        try:
+            localized = step()
+        except MissingTransformError:
+            if elapsed > self.timeout:
+                raise
+            self._deferred = t_ns
+            return
+        self._deferred = None
+        if localized is not None:
+            self._publish(localized, arrival)
 
     def _publish(self, localized: Localized, arrival: float) -> None:
         stamp = round(localized.stamp * NS)

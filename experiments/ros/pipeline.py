@@ -214,6 +214,12 @@ class ScanPipeline:
             raise ValueError(f"{topic}: a LaserScan of {len(scan.ranges)} beams after scans of {beams}; the "
                              f"localizer was set up for the first scans' lidar (restart to change it)")
         self.newest[topic] = scan
+        return self.merge(t_ns)
+
+    def merge(self, t_ns: int) -> Localized | None:
+        """The newest scans merged and localized, when every topic has a new one (else None). Without
+        a transform for one of their frames (`MissingTransformError`) they stay pending: a merge once
+        /tf_static has come takes them."""
         if len(self.newest) < len(self.scan_topics):
             return None
         scans = [self.newest[t] for t in self.scan_topics]

@@ -31,6 +31,10 @@ def test_a_frame_without_extrinsic_names_it_and_the_fix():
     with pytest.raises(MissingTransformError, match="no /tf_static path from 'base_link' to 'laser_b' "
                                                     "\\(known frames: laser_a\\); pass --extrinsic laser_b=x,y,yaw"):
         pipeline.scan("/b", _scan("laser_b", 360), 0)
+    pipeline.add_static(m.tf_message([m.transform(0, "base_link", "laser_b", Pose2D(0.3, -0.2, -0.5))]))
+    localized = pipeline.merge(0)  # the scans waited for the transform
+    assert localized is not None and localized.n_points == 720
+    assert pipeline.merge(0) is None  # and were taken
 
 
 def test_a_beam_count_change_mid_stream_is_an_error():
