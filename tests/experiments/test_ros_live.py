@@ -16,13 +16,14 @@ import pytest
 
 import controllers
 import dock_env
+from dock_env.geometry import Pose2D
 
 pytest.importorskip("cyclonedds")
 pytest.importorskip("rosbags")
 
 from experiments.ros import idl  # noqa: E402
 from experiments.ros import messages as m  # noqa: E402
-from experiments.ros.dds import MAX_DOMAIN_ID, SENSOR_DATA, Node, domain_id  # noqa: E402
+from experiments.ros.dds import LATCHED, MAX_DOMAIN_ID, SENSOR_DATA, Node, domain_id  # noqa: E402
 from experiments.ros.detect import DetectTopics, detector  # noqa: E402
 from experiments.ros.latency import detect_bag  # noqa: E402
 from experiments.ros.pipeline import MissingTransformError  # noqa: E402
@@ -100,6 +101,27 @@ def test_detect_errors_on_a_laser_frame_without_transform_after_its_timeout(doma
     with pytest.raises(MissingTransformError, match="'laser_9'.*pass --extrinsic laser_9=x,y,yaw"):
         node.spin(stop)
     assert time.monotonic() - start < 5
+
+
+def test_detect_merges_scans_that_came_before_their_transform(domain):
+    node = detector(scan_topics=["/front/scan"], topics=DetectTopics(odom=""), timeout=30.0, domain=domain)
+    publisher = Node(domain)
+    scans = publisher.writer("/front/scan", idl.LaserScan, SENSOR_DATA)
+    static = publisher.writer("/tf_static", idl.TFMessage, LATCHED)
+    publisher.wait_for_readers([scans, static], 10)
+    while not node.node.readers["/front/scan"].get_matched_publications():  # both sides know each other
+        time.sleep(0.01)
+    scans.write(idl.to_idl(m.laser_scan(ScanMessage("laser_9", 0, np.float32(-3), np.float32(3), np.float32(0.01),
+                                                    np.float32(0), np.float32(0), np.float32(0.1), np.float32(10),
+                                                    np.ones(601, dtype=np.float32)))))
+    start = time.monotonic()
+
+    def stop() -> bool:
+        if node.scans == 0 and time.monotonic() - start > 0.5:
+            static.write(idl.to_idl(m.tf_message([m.transform(0, "base_link", "laser_9", Pose2D(0.3, 0.0, 0.0))])))
+        return node.scans > 0 or time.monotonic() - start > 10
+    node.spin(stop)
+    assert node.scans == 1 and node.pipeline.extrinsics["laser_9"].translation.tolist() == [0.3, 0.0]
 
 
 def test_detect_ends_cleanly_on_ctrl_c(domain):
