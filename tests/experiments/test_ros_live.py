@@ -109,7 +109,9 @@ def test_detect_merges_scans_that_came_before_their_transform(domain):
     scans = publisher.writer("/front/scan", idl.LaserScan, SENSOR_DATA)
     static = publisher.writer("/tf_static", idl.TFMessage, LATCHED)
     publisher.wait_for_readers([scans, static], 10)
+    deadline = time.monotonic() + 10
     while not node.node.readers["/front/scan"].get_matched_publications():  # both sides know each other
+        assert time.monotonic() < deadline
         time.sleep(0.01)
     scans.write(idl.to_idl(m.laser_scan(ScanMessage("laser_9", 0, np.float32(-3), np.float32(3), np.float32(0.01),
                                                     np.float32(0), np.float32(0), np.float32(0.1), np.float32(10),
