@@ -89,13 +89,16 @@ class StaticTree:
         if frame in self.parents and self.parents[frame][0] == base:
             _, t, q = self.parents[frame]
             return Extrinsic.from_transform(t, q)
-        rotation, translation, node = Rotation.identity(), np.zeros(3), frame
+        rotation, translation, node, visited = Rotation.identity(), np.zeros(3), frame, {frame}
         while node != base:
             if node not in self.parents:
                 raise MissingTransformError(f"no /tf_static path from {base!r} to {frame!r} (known frames: "
                                        f"{', '.join(sorted(self.parents)) or 'none'}); pass --extrinsic "
                                        f"{frame}=x,y,yaw")
             parent, t, q = self.parents[node]
+            if parent in visited:
+                raise ValueError(f"/tf_static has a cycle through {parent!r} above {frame!r}")
+            visited.add(parent)
             step = Rotation.from_quat(q)
             rotation, translation = step * rotation, step.apply(translation) + np.asarray(t, dtype=float)
             node = parent

@@ -93,3 +93,11 @@ def test_a_prior_in_another_frame_or_without_covariance_is_refused():
         pipeline.prior(m.pose_with_covariance(0, "base_link", Pose2D(1, 0, 0), None))
     with pytest.raises(ValueError, match="positive definite"):
         pipeline.prior(m.pose_with_covariance(0, "base_link", Pose2D(1, 0, 0), np.zeros((3, 3))))
+
+
+def test_a_cycle_in_tf_static_is_an_error():
+    pipeline = _pipeline()
+    pipeline.add_static(m.tf_message([m.transform(0, "mount", "laser_a", Pose2D(0.1, 0, 0)),
+                                      m.transform(0, "laser_a", "mount", Pose2D(-0.1, 0, 0))]))
+    with pytest.raises(ValueError, match="/tf_static has a cycle through 'laser_a' above 'laser_a'"):
+        pipeline.extrinsic("laser_a")
