@@ -123,7 +123,7 @@ def test_the_trials_belief_nees_is_the_quadratic_form_of_its_error():
 def test_a_trials_consistency_columns_count_the_steps_under_the_bound():
     from experiments.runner.trial import NEES_95, _consistency
 
-    assert NEES_95 == pytest.approx(7.8147, abs=1e-4)  # chi2.ppf(0.95, 3), from tables
+    assert math.isclose(NEES_95, 7.8147, abs_tol=1e-4)  # chi2.ppf(0.95, 3), from tables
     row = _consistency(np.array([1.0, 10.0, np.nan, 3.0, 8.0]))
     assert row == {"belief_nees_mean": pytest.approx(5.5), "belief_nees_within_95": 0.5}
     assert all(math.isnan(v) for v in _consistency(np.array([np.nan])).values())
