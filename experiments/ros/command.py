@@ -9,7 +9,7 @@ import importlib.util
 import math
 
 from experiments.studies.base import controller_label, localizer_name, positive_int
-from experiments.tools.commands import _lidar_preset_name, _scenario_name
+from experiments.tools.commands import lidar_preset_name, scenario_name
 
 DDS_HINT = "pip install -c constraints.txt -e '.[dds]'"
 
@@ -68,7 +68,7 @@ class Ros:
         parser.add_argument("--extrinsic", action="append", default=[], metavar="FRAME=x,y,yaw",
                             help="a laser frame's pose in --frame (m, m, rad), instead of /tf_static (repeatable)")
         parser.add_argument("--no-deskew", action="store_true", help="do not de-skew rotating scans by odometry")
-        parser.add_argument("--lidar-noise", default=None, metavar="PRESET", type=_lidar_preset_name,
+        parser.add_argument("--lidar-noise", default=None, metavar="PRESET", type=lidar_preset_name,
                             help="the units' range noise, dropout and incidence limit (a LaserScan does not carry "
                                  "them), from this lidar preset of dock_env.lidar_presets (default: CartDock's "
                                  "default lidar's)")
@@ -104,7 +104,7 @@ class Ros:
 
     @staticmethod
     def _sim_arguments(parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--scenario", default="DC", type=_scenario_name, metavar="NAME",
+        parser.add_argument("--scenario", default="DC", type=scenario_name, metavar="NAME",
                             help="a scenario of dock_env.SCENARIOS")
         parser.add_argument("--sensor-profile", default="default", choices=("default", "paper"),
                             help="the lidars: CartDock's default, or the paper's rotating units with every sensor "

@@ -14,7 +14,7 @@ from pathlib import Path
 from experiments.studies.base import controller_label, localizer_name, positive_int
 
 
-def _scenario_name(text: str) -> str:
+def scenario_name(text: str) -> str:
     """An argparse type: a scenario of `dock_env.SCENARIOS`."""
     import dock_env
 
@@ -23,7 +23,7 @@ def _scenario_name(text: str) -> str:
     return text
 
 
-def _lidar_preset_name(text: str) -> str:
+def lidar_preset_name(text: str) -> str:
     """An argparse type: a lidar preset of `dock_env.lidar_presets.LIDAR_PRESETS`."""
     from dock_env.lidar_presets import LIDAR_PRESETS
 
@@ -36,7 +36,7 @@ class Demo:
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--out", default="results/demo", metavar="DIR",
                             help="writes DIR/demo.png, demo.gif, demo.json")
-        parser.add_argument("--scenario", default="DC", type=_scenario_name, metavar="NAME",
+        parser.add_argument("--scenario", default="DC", type=scenario_name, metavar="NAME",
                             help="a scenario of dock_env.SCENARIOS (paper Fig. 1/9; random: a seeded cluttered "
                                  "scene)")
         parser.add_argument("--localizer", default="oracle", type=localizer_name,
@@ -66,7 +66,7 @@ def _needs_rosbags(command: str) -> None:
 class Record:
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--out", required=True, metavar="BAG", help="the bag directory to write (must not exist)")
-        parser.add_argument("--scenario", default="SC", type=_scenario_name, metavar="NAME",
+        parser.add_argument("--scenario", default="SC", type=scenario_name, metavar="NAME",
                             help="a scenario of dock_env.SCENARIOS")
         parser.add_argument("--localizer", default="gr", type=localizer_name, help="a registered localizer name")
         parser.add_argument("--controller", default="pid", type=controller_label, metavar="NAME[+FILTER]",
@@ -102,7 +102,7 @@ class Replay:
                             help="a laser frame's pose in --frame (m, m, rad), instead of /tf_static (repeatable)")
         parser.add_argument("--odom", default="/odom", metavar="TOPIC", help="nav_msgs/Odometry topic")
         parser.add_argument("--no-deskew", action="store_true", help="do not de-skew rotating scans by odometry")
-        parser.add_argument("--lidar-noise", default=None, metavar="PRESET", type=_lidar_preset_name,
+        parser.add_argument("--lidar-noise", default=None, metavar="PRESET", type=lidar_preset_name,
                             help="the units' range noise, dropout and incidence limit, which a LaserScan does not "
                                  "carry, from this lidar preset of dock_env.lidar_presets (default: CartDock's "
                                  "default lidar's); the beams and mounts are read from the bag")
