@@ -280,7 +280,7 @@ def test_the_robustness_set_gives_every_controller_the_suites_draws(tiny_ppo):
     for t in specs:
         trials.setdefault(t.controller_label, set()).add(
             (t.variant, t.start_index, t.scenario, t.start_y, t.start_yaw, t.start_distance, t.seed, t.env_overrides))
-    assert set(trials) == {"pid", "pid+ekf", "ppo", "ppo@other", "pid@base"}  # the shipped policy is residual
+    assert set(trials) == {"pid", "pid+ekf", "graceful", "ppo", "ppo@other", "pid@base"}  # the shipped one is residual
     first = trials["pid"]
     assert all(found == first for found in trials.values()) and len(first) == len(families) * QUICK_N
     expected = {(f, k, d.scenario, d.start_y, d.start_yaw, d.start_distance)
@@ -346,7 +346,7 @@ def test_a_residual_policys_base_pid_runs_alone_and_joins_the_comparison(tiny_pp
     trials = learned_trials(localizers=("gr",), sets=("paper",), quick=True,
                             policies=(PolicyEntry("", None), PolicyEntry("tiny", str(out / "model.zip"))))["paper"]
     labels = [t.controller_label for t in trials]
-    assert set(labels) == {"pid", "pid+ekf", "ppo", "ppo@tiny", "pid@base"}
+    assert set(labels) == {"pid", "pid+ekf", "graceful", "ppo", "ppo@tiny", "pid@base"}
     assert labels.count("pid@base") == labels.count("pid")
     base = [t for t in trials if t.controller_label == "pid@base"]
     assert [(t.scenario, t.start_y, t.seed) for t in base] == [(t.scenario, t.start_y, t.seed) for t in trials
