@@ -192,7 +192,7 @@ def test_cartdock_learned_runs_a_scan_policy_on_its_scan_observation(tiny_scan_p
     assert main(["learned", "--quick", "--set", "paper", "--localizer", "gr", "--policy", f"scan={model}",
                  "--out", str(out), "--no-progress", "--jobs", "1"]) == 0
     trials = pd.read_csv(out / "trials.csv").set_index("trial_id")
-    assert set(trials["controller"]) == {"pid", "pid+ekf", "ppo@scan"}
+    assert set(trials["controller"]) == {"pid", "pid+ekf", "graceful", "ppo@scan"}
     record = json.loads((out / "learned.json").read_text())
     assert record["policy_records"]["ppo@scan"]["observation"] == "scan"
     assert record["table"]["paper"]["gr"]["ppo@scan"]["n"] == 8  # 4 scenarios x 1 start x 2 reps
