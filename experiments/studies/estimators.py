@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.ticker import FuncFormatter
 
+from dock_env.realism import PROFILES
 from experiments.analysis.outcomes import outcome_table
 from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
 
@@ -41,8 +42,9 @@ def _variant_names(trials: pd.DataFrame) -> pd.Series:
 
 
 def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame:
-    """`COLUMNS` for ``localizer``'s trials (module docstring): by variant, prior-free first, raw GR first
-    and then the estimators in the order the trials list them."""
+    """`COLUMNS` for ``localizer``'s trials (module docstring): the variants in `dock_env.realism.PROFILES`
+    order (each de-skewed after its raw scans), prior-free first, raw GR first and then the estimators
+    in the trials' order."""
     gr = trials[trials["localizer"] == localizer].assign(
         variant=lambda t: _variant_names(t), prior=lambda t: t["prior"].astype(bool))
     if gr.empty:
@@ -57,9 +59,12 @@ def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame
         lost.append(int((raw_docked.fillna(False).to_numpy(bool) & ~mine["success"].astype(bool).to_numpy()).sum()))
         nees.append(_mean(mine, "belief_nees_mean"))
         within.append(_mean(mine, "belief_nees_within_95"))
-    order = {name: k for k, name in enumerate(dict.fromkeys([RAW, *gr["controller"]]))}
-    table = table.assign(lost_vs_raw=lost, nees_mean=nees, nees_within_95=within, _c=table["controller"].map(order))
-    return table.sort_values(["variant", "prior", "_c"], kind="stable")[COLUMNS].reset_index(drop=True)
+    variants = {name: (PROFILES.index(name.removesuffix("-deskew")), name.endswith("-deskew"))
+                for name in set(gr["variant"])}
+    controllers = {name: k for k, name in enumerate(dict.fromkeys([RAW, *gr["controller"]]))}
+    table = table.assign(lost_vs_raw=lost, nees_mean=nees, nees_within_95=within,
+                         _v=table["variant"].map(variants), _c=table["controller"].map(controllers))
+    return table.sort_values(["_v", "prior", "_c"], kind="stable")[COLUMNS].reset_index(drop=True)
 
 
 def _mean(rows: pd.DataFrame, column: str) -> float:
