@@ -246,7 +246,13 @@ def complete_rails(lines: np.ndarray, pairs: np.ndarray, rail_length: float, anc
 
 def hfd(image: np.ndarray, viewpoint: np.ndarray, cfg: HFDConfig) -> HFDResult:
     """Hough lines, descriptor combinations, geometric filter and completed rails of one image."""
-    lines = orient_lines(detect_lines(image, cfg), viewpoint)
+    return describe(detect_lines(image, cfg), viewpoint, cfg)
+
+
+def describe(found: np.ndarray, viewpoint: np.ndarray, cfg: HFDConfig) -> HFDResult:
+    """The HFD after the Hough transform: ``found`` (K, 2, 2) as `detect_lines` returns them, oriented,
+    paired, filtered and completed with ``cfg`` (whose Hough settings found them)."""
+    lines = orient_lines(found, viewpoint)
     pairs, descriptors = pair_descriptors(lines, cfg.descriptor_points)
     kept = geometric_filter(lines, pairs, descriptors, cfg)
     keys, sides = complete_rails(lines, pairs[kept], cfg.rail_length, cfg.complete_anchor, cfg.primary_frame,

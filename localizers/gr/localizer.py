@@ -32,7 +32,7 @@ from localizers.gr.candidates import (
     template_inliers,
 )
 from localizers.gr.estimation import pixel_to_metric, ransac_rigid
-from localizers.gr.hfd import READINGS, HFDConfig, HFDResult, hfd
+from localizers.gr.hfd import READINGS, HFDConfig, HFDResult, describe, detect_lines, hfd
 from localizers.gr.matcher import match_descriptors, matched_keypoints
 from localizers.gr.pcpp import PixelGrid, reference_polylines, render, sample_polylines
 from localizers.gr.refine import RefineConfig, refine
@@ -130,6 +130,15 @@ def prior_configs(cart: CartSpec, p: GRParams) -> tuple[HFDConfig, HFDConfig]:
 
 
 @dataclass(frozen=True, eq=False)
+class View:
+    """One scan as GR sees it: img_act's grid, img_act and its Hough lines (pixels, as `detect_lines`)."""
+
+    grid: PixelGrid
+    image: np.ndarray
+    lines: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
 class Reference:
     """img_ref's grid and its HFD result (des_ref, key_ref), built once per cart."""
 
@@ -190,11 +199,17 @@ class GRLocalizer:
     def reset(self) -> None:
         """GR keeps no state between scans."""
 
-    def _features(self, pts: np.ndarray, cfg: HFDConfig) -> tuple[PixelGrid, np.ndarray, HFDResult]:
-        """img_act's grid, img_act and its HFD result with thresholds ``cfg``."""
+    def _view(self, pts: np.ndarray) -> View:
+        """img_act's grid, img_act and its Hough lines, found once for the paper's pass and the prior's
+        (the same Hough settings; they differ in which pairs they keep)."""
         grid = PixelGrid.around(pts, self.params.resolution, _PAD)
         image = render(pts, grid, self.params.dot_radius)
-        return grid, image, hfd(image, grid.to_pixels(np.zeros(2)), cfg)
+        return View(grid, image, detect_lines(image, self.config))
+
+    @staticmethod
+    def _described(view: View, cfg: HFDConfig) -> HFDResult:
+        """The HFD result of ``view``'s Hough lines with thresholds ``cfg``."""
+        return describe(view.lines, view.grid.to_pixels(np.zeros(2)), cfg)
 
     def _fit_pair(self, key_act: np.ndarray, grid: PixelGrid) -> tuple[Pose2D, np.ndarray, np.ndarray] | None:
         """(faithful pose, reference key points, inlier mask) of the RANSAC fit of the reference's key
@@ -219,18 +234,19 @@ class GRLocalizer:
         pts = clean_points(points, p.max_range, p.max_points)
         if len(pts) < 4:
             return None
-        matched = self._matched(pts)
+        view = self._view(pts)
+        matched = self._matched(pts, view)
         if prior is None:
             return matched
         if matched is not None and prior.mahalanobis2(matched.pose) <= self.gate:
             matched.debug.update({"prior": prior, "gate": self.gate, "source": "matched"})
             return matched
-        return self._estimate_with_prior(pts, prior)
+        return self._estimate_with_prior(pts, prior, view)
 
-    def _matched(self, pts: np.ndarray) -> CartEstimate | None:
+    def _matched(self, pts: np.ndarray, view: View) -> CartEstimate | None:
         """The paper's GR on cleaned points: its best-matching rail pair, fitted and (refining) refined."""
         p = self.params
-        grid, _, act = self._features(pts, self.config)
+        grid, act = view.grid, self._described(view, self.config)
         ref = self.reference.features
         best, _ = match_descriptors(act.descriptors[act.kept], ref.descriptors[ref.kept])
         if len(best) == 0:
@@ -270,16 +286,16 @@ class GRLocalizer:
             raise ValueError(f"prior must be a PosePrior, got {type(prior).__name__}")
         p = self.params
         pts = clean_points(points, p.max_range, p.max_points)
-        return self._candidates(pts, prior)[0] if len(pts) >= 4 else []
+        return self._candidates(pts, prior, self._view(pts))[0] if len(pts) >= 4 else []
 
-    def _seeds(self, pts: np.ndarray, prior: PosePrior) -> tuple[Seeds, dict]:
+    def _seeds(self, prior: PosePrior, view: View) -> tuple[Seeds, dict]:
         """The scan's unrefined candidates (pairs; with refinement also short pairs, legs and lines) and its line
         debug."""
-        grid, image, act = self._features(pts, self.prior_config)
+        grid, act = view.grid, self._described(view, self.prior_config)
         debug = self._line_debug(act, grid)
         if not self.params.refine:
             return self._fitted_pair_seeds(act, grid), debug
-        short = hfd(image, grid.to_pixels(np.zeros(2)), self.leg_config)
+        short = hfd(view.image, grid.to_pixels(np.zeros(2)), self.leg_config)
         segments = grid.to_metres(short.lines.reshape(-1, 2)).reshape(-1, 2, 2)
         seeds = (keyed_seeds("pair", self._metric_keys(act, grid), act.sides, self.cart)
                  + keyed_seeds("short_pair", self._metric_keys(short, grid), short.sides, self.cart)
@@ -299,10 +315,10 @@ class GRLocalizer:
         fitted = [(k, fit) for k, fit in enumerate(fits) if fit is not None]
         return Seeds.of("pair", [fit[0].as_array() for _, fit in fitted], act.sides[[k for k, _ in fitted]])
 
-    def _candidates(self, pts: np.ndarray, prior: PosePrior) -> tuple[list[Candidate], dict]:
+    def _candidates(self, pts: np.ndarray, prior: PosePrior, view: View) -> tuple[list[Candidate], dict]:
         """The merged seeds that pass the pre-gate, unrefined, with their inliers and along-free d^2, and
         the line debug."""
-        seeds, debug = self._seeds(pts, prior)
+        seeds, debug = self._seeds(prior, view)
         d2 = min_along_d2(seeds.poses, prior)
         passed = np.flatnonzero(d2 <= self.gate)
         heads, merged = np.unique(merge(seeds.poses[passed], self.params.band), return_counts=True)
@@ -325,8 +341,8 @@ class GRLocalizer:
         return dataclasses.replace(candidate, pose=pose, covariance=covariance, info=info,
                                    d2=prior.mahalanobis2(pose), refined=True)
 
-    def _estimate_with_prior(self, pts: np.ndarray, prior: PosePrior) -> CartEstimate | None:
-        candidates, debug = self._candidates(pts, prior)
+    def _estimate_with_prior(self, pts: np.ndarray, prior: PosePrior, view: View) -> CartEstimate | None:
+        candidates, debug = self._candidates(pts, prior, view)
         tried: dict[int, Candidate | None] = {}
         chosen = None
         for k in ranked(candidates):
