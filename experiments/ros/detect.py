@@ -53,6 +53,7 @@ from experiments.ros.pipeline import (
     scan_localizer,
 )
 from experiments.ros.scans import NS, stamp_ns
+from experiments.runner.interrupts import SigintGuard
 
 POSE_TOPIC, BELIEF_TOPIC, DIAGNOSTICS_TOPIC = "detected_dock_pose", "/cart/belief", "/diagnostics"
 SCAN_TOPICS = ("/laser_0/scan", "/laser_1/scan")  # what `cartdock ros sim` and `cartdock record` publish
@@ -99,12 +100,12 @@ class Detector:
         self._deferred: int | None = None  # the time of complete scans waiting for their transforms
 
     def spin(self, stop: Callable[[], bool] = lambda: False, ready: Callable[[], None] = lambda: None) -> dict:
-        """Call ``ready()``, then handle messages until ``stop()`` (or KeyboardInterrupt, which ends it
-        the same way, from ``ready()`` on); returns the summary: counts and the latency median and p95 (ms)."""
+        """Call ``ready()``, then handle messages until ``stop()`` or SIGINT (Ctrl-C, acted on between two
+        batches, from ``ready()`` on); returns the summary: counts and the latency median and p95 (ms)."""
         started = time.monotonic()
-        try:
+        with SigintGuard() as interrupted:  # Ctrl-C ends the loop between two batches
             ready()
-            while not stop():
+            while not (stop() or interrupted.requested):
                 batch = self.node.take(0.1)
                 arrival = time.perf_counter()
                 self.seen.update(topic for topic, _ in batch)
@@ -120,8 +121,6 @@ class Detector:
                 self._check_topics(time.monotonic() - started)
                 if self.scans == 0:
                     self._waiting()
-        except KeyboardInterrupt:
-            pass
         return self.summary()
 
     def summary(self) -> dict:

@@ -36,6 +36,7 @@ from experiments.ros.detect import DetectionListener, DetectTopics
 from experiments.ros.pipeline import RESTART_GAP
 from experiments.ros.scans import NS, quaternion_yaw, stamp_ns
 from experiments.ros.sim import CMD_TOPIC, STATUS_NAME, STATUS_TOPIC
+from experiments.runner.interrupts import SigintGuard
 
 
 class PidNode:
@@ -62,14 +63,12 @@ class PidNode:
 
     def spin(self, stop: Callable[[], bool] = lambda: False, ready: Callable[[], None] = lambda: None) -> int:
         """Run until ``stop()`` or Ctrl-C; returns the number of commands sent."""
-        try:
+        with SigintGuard() as interrupted:  # Ctrl-C ends the loop between two batches
             ready()
-            while not stop():
+            while not (stop() or interrupted.requested):
                 odom = self._next_odometry()
                 if odom is not None:
                     self._step(odom)
-        except KeyboardInterrupt:
-            pass
         return self.steps
 
     def _next_odometry(self):

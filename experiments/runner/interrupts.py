@@ -1,5 +1,5 @@
-"""Ctrl-C (SIGINT) as a request the runner acts on at a safe point (`SigintGuard`), and SIGINT
-kept from worker processes while they start (`sigint_blocked`)."""
+"""Ctrl-C (SIGINT) as a request the runner (or a live node's loop) acts on at a safe point
+(`SigintGuard`), and SIGINT kept from worker processes while they start (`sigint_blocked`)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,9 @@ class SigintGuard:
     trial at hand is saved (leaving ``deferred()`` raises KeyboardInterrupt then). It is never raised
     inside a trial: a KeyboardInterrupt raised while a compiled kernel hands back its result (numba
     boxing a NamedTuple runs Python code) can crash the interpreter. Elsewhere (another thread)
-    signals keep their handlers and only KeyboardInterrupt counts.
+    signals keep their handlers and only KeyboardInterrupt counts. Its handler is installed whatever
+    the process inherited, so SIGINT counts even where the process started with it ignored (Python
+    keeps an inherited SIG_IGN, as a background job of a non-interactive shell has it).
     """
 
     def __init__(self) -> None:
@@ -55,3 +57,4 @@ def sigint_blocked():
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+

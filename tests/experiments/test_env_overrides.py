@@ -2,6 +2,7 @@
 
 import math
 
+import pandas as pd
 import pytest
 
 from dock_env.lidar_presets import lidar_preset, mount_preset
@@ -64,7 +65,8 @@ def test_empty_overrides_change_nothing_and_a_stop_distance_moves_the_stop():
     plain = run_one(_spec())["row"]
     same = run_one(_spec(variant="same", env_overrides=env_overrides.encode()))["row"]
     keys = [k for k in plain if k not in ("trial_id", "variant", "loc_ms_median")]
-    assert {k: plain[k] for k in keys} == {k: same[k] for k in keys}
+    pd.testing.assert_series_equal(pd.Series({k: plain[k] for k in keys}, dtype=object),
+                                   pd.Series({k: same[k] for k in keys}, dtype=object))  # NaN equals NaN here
     near = run_one(_spec(variant="near", env_overrides=env_overrides.encode(task={"stop_distance": 0.5})))["row"]
     assert near["success"] and plain["success"]
     # 0.2 m farther at <= v_max = 0.4 m/s takes at least 0.5 s = 5 more steps
