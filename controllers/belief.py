@@ -66,9 +66,10 @@ class BeliefStage:
 
     - ``pose``: the belief, (x, y, yaw) of C in the current R, None before the first estimate;
       raw: the latest estimate, carried forward by odometry (`carry_forward`) over its age and
-      then through dropouts; filtered (``filter="ekf"|"ukf"``): the `controllers.filters` pose
+      then through dropouts; filtered (``filter=`` a name of `controllers.filter_registry.FILTERS`): the pose
       filter's state (predict by odometry, then update, with chi-square gating and re-locking after
-      consecutive rejections, with the estimate extrapolated over its age);
+      consecutive rejections, with the estimate extrapolated over its age; ``view``, where the env's
+      lidars and the cart's mouth are, goes to the filters that use it: ``ekf_far_end``);
     - ``fresh``: an estimate arrived this step; ``age``: s since the last one arrived (0 when fresh);
     - ``lost``: no estimate for more than ``lost_after`` s (a controller then stops).
 
