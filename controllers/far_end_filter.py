@@ -43,13 +43,10 @@ what the far ends then correct, in proportion P_along / (P_along + bias_sigma^2 
 Defaults: far_end_sigma 15 mm, the white part measured above; bias_sigma 30 mm, twice the
 measured sd, because the bias depends on the scene (behind a cart with a wall at its back, TW,
 the far ends read 30 mm long on average) and a prior narrower than a scene's bias pushes that
-bias into x. Over the same 36 trials with the prior, a 15 mm bias_sigma stopped at most 13.1 mm
-off along the rail, 30 mm at most 10.5 mm (median 4.2 mm; the realism study's estimator table),
-and ignoring the far ends' along reading altogether (far_end_sigma 1 m) about as far (11.1 mm):
-what is left is odometry over the last half metre, where no scan sees the legs. The
-filter needs de-skewed scans (``deskew=True``): it keeps the pose the legs gave, and a scan swept
-while the robot moves puts the sweep's skew into that pose (on the same protocol without de-skew
-it docks 27/36 with the prior, median |x| 25 mm, where raw GR docks 36/36). These
+bias into x. What this filter leaves is odometry error over the last half metre, where no scan sees the
+legs. The filter needs de-skewed scans (``deskew=True``): it keeps the pose the legs gave, and a
+scan swept while the robot moves puts the sweep's skew into that pose. The realism study
+(`experiments.studies.estimators`) measures what it buys, profile by profile. These
 are assumptions about the sensing, to be measured again for another robot (`cartdock realism`
 writes the trials to do it from).
 """
