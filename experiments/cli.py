@@ -20,6 +20,8 @@ from experiments import studies
 #: ``add_arguments(parser)`` and ``run(args) -> exit status``).
 TOOLS = {
     "train": ("train a stable-baselines3 docking policy (PPO or SAC)", "experiments.tools.commands:Train"),
+    "imitate": ("a scan policy by imitation of GR + PID: Minari demonstrations, behaviour cloning, DAgger",
+                "experiments.imitation.command:Imitate"),
     "report": ("one self-contained HTML report of a results folder", "experiments.tools.commands:Report"),
     "bench": ("env steps/s and localizer ms per scan, beside references", "experiments.tools.commands:Bench"),
     "docs": ("rewrite the measured tables of docs/ and the README from results folders",
