@@ -21,6 +21,13 @@ raw, the latest estimate carried forward by odometry through dropouts; or EKF/UK
 | 7     | odom_omega     | 1/omega_max| measured yaw rate                                       |
 | 8     | estimate_age   | s / 1 s    | time since the last estimate, capped at 1               |
 | 9, 10 | last_action    |            | the command sent last step (the drive lags behind it)   |
+| 11    | control_dt     | s / 0.1 s  | the bound env's control period (period policies only)   |
+
+A policy trained across control periods (``cartdock train --randomize task.control_dt=LOW:HIGH``;
+its JSON's ``features`` end with ``control_dt`` and its ``task`` records ``control_dt_range``) sees
+the period as feature 11 and binds to any env whose period lies in that range
+(`controllers.policy_io.check_trained_specs`); the others have features 0-10 and bind only at
+the period they were trained at.
 
 Safety rule (estimate and goal modes, in training and in the controller alike): before the first
 estimate of an episode, and after more than 1 s without one, the command is zero whatever the
@@ -45,7 +52,8 @@ map is continuous and onto [-1, 1] outside the dead zone.
 
 Residual policies (``residual = (b_v, b_omega)`` in the policy JSON, `ResidualAction`): the command
 is PID's (`controllers.pid` with the JSON's ``residual_base`` parameters, default PID's if it records
-none, bound to the same env, with its own belief stage) plus a bounded learned correction,
+none, bound to the same env, with a belief stage of its own on the policy's filter) plus a bounded
+learned correction,
 
     a = clip(a_pid + b * a', -1, 1),   b = (b_v, b_omega) in action units,
 
@@ -72,6 +80,8 @@ from dock_env.validation import build
 
 FEATURE_NAMES = ("has_belief", "fresh", "x_s", "y_s", "cos_yaw_s", "sin_yaw_s", "odom_v", "odom_omega",
                  "estimate_age", "last_v", "last_omega")
+PERIOD_FEATURE = "control_dt"  # appended to FEATURE_NAMES by a policy trained across control periods
+PERIOD_UNIT = 0.1  # s: the period feature is control_dt / PERIOD_UNIT (1 at CartDock's 10 Hz)
 DEFAULT_DEADZONE = 0.3
 AGE_CAP = 1.0  # s; also the belief stage's lost_after: a policy waits when lost
 FEATURE_BOUND = 20.0
@@ -90,13 +100,14 @@ class EstimateFeatures:
     """The policy's features from the env's 'estimate' 7-vector, for one episode of one env.
 
     Stateful like the PID controller: a new instance (or ``reset()``) at every episode start, then
-    ``update(obs)`` once per step; ``last_action`` is the command sent last (zeros first).
+    ``update(obs)`` once per step; ``last_action`` is the command sent last (zeros first). With
+    ``period``, the features end with the binding's control period (`PERIOD_FEATURE`).
     """
 
-    n_features = len(FEATURE_NAMES)
-
-    def __init__(self, binding: EnvBinding, filter: str | None = None, **filter_params):
+    def __init__(self, binding: EnvBinding, filter: str | None = None, period: bool = False, **filter_params):
         self.binding, self.filter_name, self._filter_params = binding, filter, filter_params
+        self.period = bool(period)
+        self.n_features = feature_count(self.period)
         self.reset()
 
     def reset(self) -> None:
@@ -121,7 +132,9 @@ class EstimateFeatures:
             x, y, yaw = belief.robot_in_stop(self.belief.pose, env.stop_distance)
             out[:6] = (1.0, self.belief.fresh, x, y, math.cos(yaw), math.sin(yaw))
         out[6:9] = (v / env.v_max, omega / env.omega_max, min(self.belief.age, AGE_CAP) / AGE_CAP)
-        out[9:] = np.clip(self.last_action.reshape(2), -1.0, 1.0)
+        out[9:11] = np.clip(self.last_action.reshape(2), -1.0, 1.0)
+        if self.period:
+            out[11] = env.dt / PERIOD_UNIT
         return np.clip(out, -FEATURE_BOUND, FEATURE_BOUND)
 
     def believed_goal(self) -> np.ndarray:
@@ -136,20 +149,22 @@ class ResidualAction:
     """a = clip(a_pid + b a', -1, 1), PID's own command where it holds (stop latched, lost, no belief).
 
     Holds one `PIDDockingController` with ``base`` (`PIDParams`, default PID's; a slot per batch
-    row, as every controller); ``base(obs, episode_start)`` must see every observation once, in
+    row, as every controller) on the belief stage ``filter`` (None: raw), the one the policy's
+    features come from, so the stop PID latches and the features agree on where the robot is;
+    ``base(obs, episode_start)`` must see every observation once, in
     order, before ``combine``. A bound of 0 on one axis leaves that command to PID alone (b_omega =
     0: PID steers, the policy sets the speed)."""
 
     HOLD_PHASES = ("stop", "lost", "done")
 
-    def __init__(self, bound, base: PIDParams | None = None):
+    def __init__(self, bound, base: PIDParams | None = None, filter: str | None = None, **filter_params):
         bound = np.asarray(bound, dtype=np.float64).reshape(-1)
         if (bound.shape != (2,) or not np.all(np.isfinite(bound)) or np.any(bound < 0) or np.any(bound > 2)
                 or not np.any(bound > 0)):
             raise ValueError(f"residual bound must be two numbers in [0, 2], not both 0 (b_v, b_omega), "
                              f"got {bound.tolist()}")
         self.bound = bound
-        self.pid = PIDDockingController(params=base)
+        self.pid = PIDDockingController(params=base, filter=filter, **filter_params)
         self._base = np.zeros((0, 2))
 
     def bind(self, env) -> None:
@@ -169,34 +184,46 @@ class ResidualAction:
         return out
 
 
-def feature_space() -> spaces.Box:
-    return spaces.Box(-FEATURE_BOUND, FEATURE_BOUND, (EstimateFeatures.n_features,), np.float32)
+def feature_count(period: bool = False) -> int:
+    """The number of estimate features, with or without the control period."""
+    return len(FEATURE_NAMES) + int(period)
+
+
+def feature_names(period: bool = False) -> list[str]:
+    return [*FEATURE_NAMES, *([PERIOD_FEATURE] if period else [])]
+
+
+def feature_space(period: bool = False) -> spaces.Box:
+    return spaces.Box(-FEATURE_BOUND, FEATURE_BOUND, (feature_count(period),), np.float32)
 
 
 class PolicyAdapterWrapper(gym.Wrapper):
     """The training side of the adapters: features in, dead-zoned actions out.
 
     ``observation`` is the wrapped env's mode ("estimate", "scan" or "goal"); ``filter`` the
-    belief stage's filter (None: raw) the features are computed from.
+    belief stage's filter (None: raw) the features are computed from; ``period``: the features
+    end with the control period. The features and the residual's PID re-bind to the env at every
+    reset whose control period changed (a training curriculum over several periods,
+    `experiments.training.curriculum.CurriculumEnv`).
     """
 
     def __init__(self, env: gym.Env, deadzone: float = DEFAULT_DEADZONE, filter: str | None = None,
-                 residual=None, residual_base: PIDParams | None = None):
+                 residual=None, residual_base: PIDParams | None = None, period: bool = False):
         super().__init__(env)
         self.mode = cast(CartDockEnv, env.unwrapped).observation_mode
         self.deadzone = float(deadzone)
-        self._features = EstimateFeatures(EnvBinding.of(env), filter)
+        self._features = EstimateFeatures(EnvBinding.of(env), filter, period=period)
         if residual is not None and self.mode != "estimate":
             raise ValueError("a residual policy needs observation='estimate' (PID reads the estimate vector)")
-        self.residual = None if residual is None else ResidualAction(residual, residual_base)
+        self.residual = None if residual is None else ResidualAction(residual, residual_base, filter)
         if self.residual is not None:
             self.residual.bind(env)
         if self.mode == "estimate":
-            self.observation_space = feature_space()
+            self.observation_space = feature_space(period)
         elif self.mode == "goal":
             goals = env.observation_space
             assert isinstance(goals, spaces.Dict)
-            self.observation_space = spaces.Dict({"observation": feature_space(),
+            self.observation_space = spaces.Dict({"observation": feature_space(period),
                                                   "achieved_goal": goals["achieved_goal"],
                                                   "desired_goal": goals["desired_goal"]})
 
@@ -211,6 +238,11 @@ class PolicyAdapterWrapper(gym.Wrapper):
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
+        binding = EnvBinding.of(self.env)
+        if binding != self._features.binding:  # another control period this episode
+            self._features.binding = binding
+            if self.residual is not None:
+                self.residual.bind(self.env)
         self._features.reset()
         return self._adapt(obs, start=True), info
 
@@ -236,11 +268,12 @@ class LearnedController(BatchedController):
     stage the features are computed from (None: the one the policy was trained on, its JSON's
     ``belief``, raw if it records none; ``"raw"`` (`controllers.belief.RAW`): raw, whatever it was
     trained on). A residual policy (JSON ``residual``) adds its correction
-    to PID's command (`ResidualAction`).
+    to PID's command (`ResidualAction`), PID on the same belief stage as the features.
 
     Bound to an env (``bind(env)``), its features are relative to that env's stop frame S, so a
-    policy follows a changed ``TaskSpec.stop_distance``; a control period or drive limits other
-    than those it was trained with raise ValueError naming the field.
+    policy follows a changed ``TaskSpec.stop_distance``; a control period outside those it was
+    trained at (its JSON's ``task.control_dt_range``, or its one ``task.control_dt``) or drive
+    limits other than those it was trained with raise ValueError naming the field.
     """
 
     def __init__(self, algo: str = "ppo", path=None, device: str = "cpu", filter: str | None = None,
@@ -253,9 +286,10 @@ class LearnedController(BatchedController):
         self.algo, self.path, self.filter_name, self._filter_params = algo, zip_path, filter, filter_params
         residual, base = self.config.get("residual"), self.config.get("residual_base")
         self.residual = ResidualAction(residual, build(PIDParams, base, "PIDParams (residual_base)") if base
-                                       else None) if residual else None
+                                       else None, filter, **filter_params) if residual else None
         belief.BeliefStage(filter, AGE_CAP, **filter_params)  # validate the filter now
         self.observation_mode = self.config.get("observation", "estimate")
+        self.period = PERIOD_FEATURE in (self.config.get("features") or ())
         self.deadzone = float(self.config.get("deadzone", DEFAULT_DEADZONE))
         self.model = policy_io.load_model(algo, zip_path, device)
         self.normalizer = None
@@ -287,7 +321,7 @@ class LearnedController(BatchedController):
         return super().predict(observation, state, episode_start, deterministic)
 
     def _new_slot(self) -> EstimateFeatures:
-        return EstimateFeatures(self.bound, self.filter_name, **self._filter_params)
+        return EstimateFeatures(self.bound, self.filter_name, period=self.period, **self._filter_params)
 
     def _act(self, slots: list, batch: np.ndarray, deterministic: bool) -> np.ndarray:
         raw, _ = self.model.predict(self._policy_input(slots, batch), deterministic=deterministic)

@@ -80,9 +80,19 @@ def read_config(zip_path: Path, algo: str) -> dict:
 
 def check_trained_specs(config: dict, zip_path: Path, binding) -> None:
     """ValueError naming the field if ``binding`` (a `controllers.base.EnvBinding`) has another
-    control period or drive limits than the env the policy in ``config`` was trained in."""
+    control period or drive limits than the env the policy in ``config`` was trained in. A policy
+    trained across control periods records ``task.control_dt_range`` = [shortest, longest] (s) and
+    binds to any period in it (1e-9 s of slack for rounding)."""
     trained = {"dt": config["task"]["control_dt"], "v_max": config["robot"]["v_max"],
                "omega_max": config["robot"]["omega_max"]}
+    period_range = config["task"].get("control_dt_range")
+    if period_range is not None:
+        low, high = (float(v) for v in period_range)
+        if not low - 1e-9 <= binding.dt <= high + 1e-9:
+            raise ValueError(f"{zip_path.name} was trained with TaskSpec.control_dt from {low:g} to {high:g} s, "
+                             f"the env has {binding.dt:g}; retrain the policy for this env (cartdock train "
+                             "--randomize task.control_dt=LOW:HIGH)")
+        del trained["dt"]
     for name, value in trained.items():
         if not math.isclose(getattr(binding, name), value, rel_tol=1e-9):
             field = {"dt": "TaskSpec.control_dt", "v_max": "RobotSpec.v_max", "omega_max": "RobotSpec.omega_max"}[name]

@@ -11,7 +11,7 @@ from controllers.policy_io import vecnormalize_path
 from dock_env import LidarSpec, OracleLocalizer
 from experiments.training.config import TrainConfig, residual_base, reward_spec
 from experiments.training.curriculum import CurriculumEnv
-from experiments.training.randomization import parse_ranges
+from experiments.training.randomization import parse_ranges, period_range
 
 
 def _localizer(config: TrainConfig):
@@ -52,6 +52,12 @@ def scan_extractor_record(config: TrainConfig) -> dict:
                             config.cnn_hidden)
 
 
+def trains_periods(config: TrainConfig) -> bool:
+    """Whether ``config`` randomises the control period (``task.control_dt``): its policy then sees
+    the period among its features and binds across the range (`controllers.learned`)."""
+    return period_range(parse_ranges(config.randomize)) is not None
+
+
 def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
     """A picklable-free factory for one monitored, adapted CurriculumEnv."""
 
@@ -68,7 +74,8 @@ def make_env_fn(config: TrainConfig, scenarios, rank: int, training: bool):
                             randomize=parse_ranges(config.randomize) if training else (),
                             **env_kwargs(config))
         adapted = PolicyAdapterWrapper(env, config.deadzone, None if config.belief == "raw" else config.belief,
-                                       residual=config.residual or None, residual_base=residual_base(config))
+                                       residual=config.residual or None, residual_base=residual_base(config),
+                                       period=trains_periods(config))
         return Monitor(adapted, info_keywords=("is_success",))
 
     return build

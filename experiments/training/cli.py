@@ -22,7 +22,9 @@ _HELP = {
     "algo": "stable-baselines3 algorithm",
     "env_id": "the CartDock version trained on (its reward; CartDock-v2: accuracy, smoothness, timeout)",
     "reward": "comma-separated RewardSpec overrides FIELD=VALUE, e.g. time_penalty=0.03,accuracy_bonus=5",
-    "randomize": "comma-separated per-episode ranges TARGET.FIELD=LOW:HIGH (targets robot, lidar, episode), e.g. "
+    "randomize": "comma-separated per-episode ranges TARGET.FIELD=LOW:HIGH (targets robot, lidar, episode, task), e.g. "
+                 "task.control_dt=0.1:0.2 (the control period, in 20 ms physics steps; the policy then sees it and "
+                 "binds across the range), episode.latency=0:0.155, "
                  "robot.motor_lag=0.02:0.2,robot.odom_scale_sigma=0:0.04 (experiments/training/randomization.py)",
     "belief": "the belief stage the policy's features come from: raw, or a filter (ekf, ukf, ekf_scale, ukf_scale)",
     "residual": "b_v,b_omega: a residual policy, PID's command plus a correction bounded by these (action units)",

@@ -122,7 +122,10 @@ class TrainConfig:
         if self.residual_base and not self.residual:
             raise ValueError("TrainConfig.residual_base needs residual (b_v,b_omega): it sets the residual's PID")
         residual_base(self)
-        parse_ranges(self.randomize)
+        ranges = parse_ranges(self.randomize)
+        if any(r.target == "task" for r in ranges) and self.observation == "scan":
+            raise ValueError("TrainConfig.randomize task.control_dt needs observation 'estimate' or 'goal' (the "
+                             "period is one of the estimate features)")
         reward_spec(self)
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
             raise ValueError(f"TrainConfig.net_arch must be positive ints, got {self.net_arch!r}")

@@ -35,6 +35,15 @@ class CurriculumEnv(gym.Env):
     With ``curriculum`` off: the task's start distance, the full offset range, the tolerance times
     ``tolerance_end`` and any scenario. An explicit ``options={"start_offset": ...}`` overrides the draw.
     ``wrapper`` (e.g. `dock_env.scan_observation.ScanObservation`) wraps each scenario's env.
+
+    Control period and latency (``randomize`` ranges ``task.control_dt`` and ``episode.latency``,
+    `experiments.training.randomization`): an episode of period k h (h = the 20 ms physics step)
+    runs in an env of its own, made on first use with ``TaskSpec(control_dt=k h,
+    physics_substeps=k)`` and the reward's ``time_penalty`` scaled by k h / 0.1 s (the penalty per
+    second stays the one given at 10 Hz; the other terms are per episode or per metre), and seeded
+    from the scenario's seed and k. ``task`` and ``dt`` are the current episode's (a policy adapter
+    re-binds to them at each reset); ``base_task`` is the env's own. The latency is set on the
+    episode env's localization stage before its reset.
     """
 
     metadata = {"render_modes": [], "render_fps": 10}
@@ -47,9 +56,13 @@ class CurriculumEnv(gym.Env):
         self.scenarios = tuple(scenarios)
         self.randomize = tuple(randomize)
         wrap = wrapper or (lambda env: env)
-        self.envs = [wrap(gym.make(env_id, scenario=s, observation=observation, localizer=localizer,
-                                   **env_kwargs)) for s in self.scenarios]
+        self._make = lambda scenario, **extra: wrap(gym.make(env_id, scenario=scenario, observation=observation,
+                                                             localizer=localizer, **{**env_kwargs, **extra}))
+        self._env_kwargs = env_kwargs
+        self.envs = [self._make(s) for s in self.scenarios]
+        self._period_envs: dict[tuple[int, int], gym.Env] = {}
         first = cast(CartDockEnv, self.envs[0].unwrapped)
+        self.base_task = first.task
         self.observation_space, self.action_space = self.envs[0].observation_space, self.envs[0].action_space
         self.observation_mode, self.task, self.robot = first.observation_mode, first.task, first.robot
         self.estimate_space = first.estimate_space  # what a bound controller checks its input against
@@ -65,11 +78,14 @@ class CurriculumEnv(gym.Env):
         self._seeded: set[int] = set()
         self._sub_seeds: list[int | None] = [None] * len(self.envs)
         self._active = 0
+        self._current = self.envs[0]
+        self._seeded_periods: set[tuple[int, int]] = set()
 
     @property
     def specs(self) -> tuple:
-        """(task, robot) of the CartDock envs this trains in (picklable, for SubprocVecEnv's get_attr)."""
-        return self.task, self.robot
+        """(task, robot) of the CartDock envs this trains in (picklable, for SubprocVecEnv's get_attr):
+        the env's own task, whatever period the current episode runs at."""
+        return self.base_task, self.robot
 
     def set_progress(self, progress: float) -> None:
         self.progress = float(np.clip(progress, 0.0, 1.0))
@@ -105,7 +121,34 @@ class CurriculumEnv(gym.Env):
     @property
     def active(self):
         """The CartDock env of the current episode."""
-        return self.envs[self._active]
+        return self._current
+
+    def _episode_env(self, index: int, control_dt: float | None):
+        """The env of scenario ``index`` at ``control_dt`` (None or the env's own: the scenario's env)."""
+        base = self.base_task
+        if control_dt is None or math.isclose(control_dt, base.control_dt):
+            return self.envs[index], None
+        substeps = int(round(control_dt / (base.control_dt / base.physics_substeps)))
+        key = (index, substeps)
+        if key not in self._period_envs:
+            from dataclasses import replace
+
+            from dock_env.env import RewardSpec
+
+            task = replace(base, control_dt=control_dt, physics_substeps=substeps)
+            reward = self._env_kwargs.get("reward") or RewardSpec()
+            reward = replace(reward, time_penalty=reward.time_penalty * control_dt / base.control_dt)
+            self._period_envs[key] = self._make(self.scenarios[index], task=task, reward=reward)
+        return self._period_envs[key], substeps
+
+    @staticmethod
+    def _stage(env):
+        """The localization stage inside ``env`` (the one that holds the latency)."""
+        from dock_env.localization_stage import LocalizationStage
+
+        while not isinstance(env, LocalizationStage):
+            env = env.env
+        return env
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -115,6 +158,7 @@ class CurriculumEnv(gym.Env):
             self._sub_seeds = [int(s.generate_state(1)[0]) for s in sequence.spawn(len(self.envs))]
             self._randomize_rng = np.random.default_rng(sequence.spawn(1)[0])  # after the others: shifts none
             self._seeded = set()
+            self._seeded_periods = set()
         self._active = int(self._rng.choice(self.scenario_choices()))
         distance, tol = self._draw_distance(), self.tolerance_scale()
         task = self.task
@@ -122,6 +166,8 @@ class CurriculumEnv(gym.Env):
         if self.ramp() < 1.0:  # the curriculum's near starts first; randomised distances once it is done
             drawn.pop("start_distance", None)
         distance = drawn.pop("start_distance", distance)
+        latency = drawn.pop("latency", None)
+        env, substeps = self._episode_env(self._active, drawn.pop("control_dt", None))
         options = {"start_distance": distance, "tolerance_scale": tol, **drawn, **(options or {})}
         if "start_offset" not in options:
             scale = self.offset_scale() * (distance / task.start_distance) ** 2
@@ -133,8 +179,25 @@ class CurriculumEnv(gym.Env):
             if sub_seed is None:
                 sub_seed = int(self._rng.integers(2**31))
             self._seeded.add(self._active)
-        obs, info = self.active.reset(seed=sub_seed, options=options)
+        seed = sub_seed if substeps is None else self._period_seed(self._active, substeps)
+        self._current = env
+        self.task, self.dt = env.unwrapped.task, env.unwrapped.dt
+        if latency is not None:
+            self._stage(env).latency = float(latency)
+        obs, info = env.reset(seed=seed, options=options)
         return obs, self._slim(info)
+
+    def _period_seed(self, index: int, substeps: int) -> int | None:
+        """The first-use seed of a period env: from the scenario's seed and the sub-step count (None
+        after its first episode, or for an unseeded env)."""
+        key = (index, substeps)
+        if key in self._seeded_periods:
+            return None
+        self._seeded_periods.add(key)
+        base = self._sub_seeds[index]
+        if base is None:
+            return None
+        return int(np.random.SeedSequence([base, substeps]).generate_state(1)[0])
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.active.step(action)
@@ -153,5 +216,5 @@ class CurriculumEnv(gym.Env):
         return self.active.unwrapped.compute_reward(achieved_goal, desired_goal, info)
 
     def close(self):
-        for env in self.envs:
+        for env in (*self.envs, *self._period_envs.values()):
             env.close()

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.base import EnvBinding
-from controllers.learned import FEATURE_NAMES
+from controllers.learned import feature_names
 from controllers.policy_io import FEATURES_VERSION, write_policy
 from experiments.runner.files import write_json
 from experiments.runner.provenance import git_commit, manifest
@@ -21,10 +21,11 @@ from experiments.training.build import (
     normalize,
     resume_model,
     scan_extractor_record,
+    trains_periods,
 )
 from experiments.training.config import TrainConfig, residual_base, reward_spec, train_config_record
 from experiments.training.progress import progress_bar, reporting_eval_callback
-from experiments.training.randomization import parse_ranges
+from experiments.training.randomization import parse_ranges, period_range
 
 # what a training run writes into its output directory (files, then folders)
 TRAIN_OUTPUTS = ("model.zip", "model.json", "model.vecnormalize.pkl", "train.json", "best", "eval", "checkpoints",
@@ -44,12 +45,16 @@ def policy_config(config: TrainConfig, binding: EnvBinding) -> dict:
     the training env's (its stop distance, control period and drive limits)."""
     cnn = {"features_extractor": scan_extractor_record(config)} if config.features == "cnn1d" else {}
     features = ("ScanObservation: ranges, odometry, command" if cnn else "scan ranges"
-                if config.observation == "scan" else list(FEATURE_NAMES))
+                if config.observation == "scan" else feature_names(trains_periods(config)))
+    task: dict = {"stop_distance": binding.stop_distance, "control_dt": binding.dt}
+    periods = period_range(parse_ranges(config.randomize))
+    if periods is not None:  # binds to any period in the range (controllers.policy_io.check_trained_specs)
+        task["control_dt_range"] = list(periods)
     return {**cnn, "algo": config.algo, "observation": config.observation, "features_version": FEATURES_VERSION,
             "features": features,
             "deadzone": config.deadzone, "normalize": config.normalize, "her": config.her,
             "net_arch": list(config.net_arch),
-            "task": {"stop_distance": binding.stop_distance, "control_dt": binding.dt},
+            "task": task,
             "robot": {"v_max": binding.v_max, "omega_max": binding.omega_max},
             "belief": None if config.belief == "raw" else config.belief,
             "residual": list(config.residual) or None,

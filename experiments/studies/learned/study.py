@@ -14,11 +14,20 @@ Trial sets (``TRIAL_SETS``, each a function of a `SetRequest` and the controller
 | `hard`       | SC, SW, DC, TW, random | 3 drawn within +-100 mm, +-20 deg            | `HARD_LIDAR` | default      |
 | `worn`       | as `hard`, same seeds  | as `hard`                                    | `HARD_LIDAR` | `WORN_ROBOT` |
 | `robustness` | each family's (`experiments.studies.robustness.families`: 17 or a subset; with the prior) |
+| `realism`    | as `paper`, same seeds | as `paper`                                   | `paper` prof.| default      |
+| `realism_prior` | as `realism`     | as `paper`                                   | as `realism` | default      |
+| `worn_harsh` | as `paper`, same seeds | as `paper`                                   | default      | harsh (below)|
 
-times ``reps`` (3: 36 / 45 / 45 trials per localizer and controller); the robustness set has the
-suite's 16 draws per family (272 for all 17; 2 per family with ``quick``) whatever ``reps``. The
-default sets are `DEFAULT_SETS` (paper, hard, worn). Trials are told apart by trial id, not by
-their condition column.
+times ``reps`` (3: 36 / 45 / 45 / 36 / 36 / 36 trials per localizer and controller); the
+robustness set has the suite's 16 draws per family (272 for all 17; 2 per family with ``quick``)
+whatever ``reps``. The default sets are `DEFAULT_SETS` (paper, hard, worn). Trials are told apart
+by trial id, not by their condition column.
+
+`realism`: the `paper` realism profile (`dock_env.realism`: rotating scans, 5 Hz control, 155 ms
+latency, mixed pixels, incidence effects, mount errors), de-skewed, prior-free; `realism_prior`:
+the same trials with the navigation prior; `worn_harsh`: the drive `HARSH_WORN_ROBOT`. A policy
+trained at 0.1 s only cannot bind at 5 Hz (ValueError naming ``TaskSpec.control_dt``): give the
+realism sets a policy trained across control periods (`controllers.learned`).
 
 Policies. Any number of saved policies, estimate or scan observation (`parse_policies`:
 ``shipped``, ``PATH`` or ``LABEL=PATH``), meet the baselines on the same trials; the shipped one
@@ -53,6 +62,12 @@ from experiments.runner.files import write_atomic
 from experiments.studies.learned import DEFAULT_SETS
 
 BASELINES = ("pid", "pid+ekf", "graceful")
+#: A worn, loaded drive harsher than the worn set's and the robustness suite's ``worn_drive`` family
+#: (issue 25's figures): a 3 % odometry scale error as one sigma per episode, odometry noise of 20 mm/s
+#: and 20 mrad/s, a 0.15 s motor lag, 0.25 m/s^2 acceleration and 120 kg (assumed figures for a
+#: worn drive carrying a load; CartDock's defaults are 0.5 %, 5 mm/s, 5 mrad/s, 0.05 s, 0.5 m/s^2, 60 kg).
+HARSH_WORN_ROBOT: dict = {"odom_scale_sigma": 0.03, "odom_v_sigma": 0.02, "odom_omega_sigma": 0.02,
+                          "motor_lag": 0.15, "accel_max": 0.25, "mass": 120.0}
 HARD_SCENARIOS = (*PAPER_SCENARIOS, "random")
 SHIPPED = "shipped"  # the --policy word for the shipped policy
 
@@ -96,10 +111,39 @@ def _robustness_set(request: SetRequest, controllers_: Sequence[str]) -> list:
     return suite_trials(request.families, methods, QUICK_N if request.quick else DEFAULT_N, request.base_seed)
 
 
+def _paper_trials(request: SetRequest, controllers_: Sequence[str], **kwargs) -> list:
+    from experiments.runner.conditions import build_trials
+
+    return build_trials(localizers=request.localizers, controllers_=controllers_, scenarios=PAPER_SCENARIOS,
+                        reps=2 if request.quick else request.reps, base_seed=request.base_seed, condition="paper",
+                        starts=1 if request.quick else None, **kwargs)
+
+
+def _realism_set(prior: bool) -> TrialSet:
+    def build(request: SetRequest, controllers_: Sequence[str]) -> list:
+        specs = _paper_trials(request, controllers_, profile="paper", deskew=True)
+        return [replace(spec, prior=True) for spec in specs] if prior else specs
+
+    build.__doc__ = (f"the paper protocol's trials under the paper realism profile, de-skewed, "
+                     f"{'with' if prior else 'without'} the navigation prior (the paper set's seeds: paired)")
+    return build
+
+
+def _worn_harsh_set(request: SetRequest, controllers_: Sequence[str]) -> list:
+    """The paper protocol's trials (same seeds) with the drive of `HARSH_WORN_ROBOT` (variant ``worn_harsh``)."""
+    from experiments.runner import env_overrides
+
+    text = env_overrides.encode(robot=HARSH_WORN_ROBOT)
+    return [replace(spec, variant="worn_harsh", env_overrides=text) for spec in _paper_trials(request, controllers_)]
+
+
 TRIAL_SETS: dict[str, TrialSet] = {"paper": _protocol_set("paper", PAPER_SCENARIOS),
                                    "hard": _protocol_set("hard", HARD_SCENARIOS),
                                    "worn": _protocol_set("worn", HARD_SCENARIOS),
-                                   "robustness": _robustness_set}
+                                   "robustness": _robustness_set,
+                                   "realism": _realism_set(prior=False),
+                                   "realism_prior": _realism_set(prior=True),
+                                   "worn_harsh": _worn_harsh_set}
 
 
 @dataclass(frozen=True)
@@ -209,7 +253,7 @@ def controller_stats(g: pd.DataFrame) -> dict[str, Any]:
 
 def learned_table(trials: pd.DataFrame, set_of: dict[str, str]) -> dict:
     """{set: {localizer: {controller: stats, plus "by_scenario": {scenario: success rate}}}} ("by_family"
-    instead for trials that all name a variant: the robustness families); ``trials`` needs a
+    instead for the robustness set's trials, which all name a variant: its families); ``trials`` needs a
     ``path_length_m`` column; ``set_of`` maps trial id -> set name."""
     df = trials[trials["trial_id"].isin(set_of)].copy()
     df["set"] = df["trial_id"].map(set_of)
@@ -219,7 +263,7 @@ def learned_table(trials: pd.DataFrame, set_of: dict[str, str]) -> dict:
                 else pd.Series("", index=df.index))
     for (name, localizer, controller), g in df.groupby(["set", "localizer", "controller"], sort=False):
         stats = controller_stats(g)
-        by_family = variants[g.index].ne("").all()  # the robustness set: by family, not by scene
+        by_family = name == "robustness" and variants[g.index].ne("").all()  # by family, not by scene
         column = variants[g.index] if by_family else g["scenario"]
         stats["by_family" if by_family else "by_scenario"] = {
             str(s): float(c["success"].mean()) for s, c in g.groupby(column, sort=False)}

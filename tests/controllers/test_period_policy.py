@@ -1,0 +1,102 @@
+"""A policy trained across control periods: its randomisation, its features and where it binds."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import controllers
+from controllers import learned
+from controllers.base import EnvBinding
+from dock_env import TaskSpec
+from dock_env.realism import realism_kwargs
+from experiments.training import CurriculumEnv, TrainConfig, train
+from experiments.training.randomization import draw_options, parse_range, parse_ranges
+
+TINY = {"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1, "eval_freq": 0,
+        "eval_episodes": 1, "checkpoint_freq": 0, "net_arch": (16, 16), "residual": (1.0, 0.0),
+        "randomize": ("task.control_dt=0.1:0.2", "episode.latency=0:0.155")}
+
+
+@pytest.fixture(scope="module")
+def period_policy(tmp_path_factory):
+    out = tmp_path_factory.mktemp("period")
+    train(TrainConfig(**TINY), out, verbose=False)
+    return out / "model.zip"
+
+
+def test_control_periods_are_drawn_in_whole_physics_steps_over_the_range():
+    rng = np.random.default_rng(0)
+    (r,) = parse_ranges(["task.control_dt=0.1:0.2"])
+    drawn = {draw_options([r], rng, None, None)["control_dt"] for _ in range(400)}
+    assert drawn == {0.1, 0.12, 0.14, 0.16, 0.18, 0.2}  # 5 .. 10 steps of 20 ms, each one drawn
+    with pytest.raises(ValueError, match="no control period"):
+        parse_range("task.control_dt=0.11:0.115")
+    with pytest.raises(ValueError, match="latency must be >= 0"):
+        parse_range("episode.latency=-0.1:0.1")
+
+
+def test_an_episode_at_the_paper_period_runs_10_physics_steps_of_20_ms_and_the_features_carry_it():
+    env = CurriculumEnv(("DC",), randomize=parse_ranges(["task.control_dt=0.2:0.2", "episode.latency=0.155:0.155"]))
+    wrapped = learned.PolicyAdapterWrapper(env, period=True, residual=(1.0, 0.0))
+    obs, _ = wrapped.reset(seed=3)
+    assert env.task.control_dt == 0.2 and env.task.physics_substeps == 10 and env.dt == 0.2
+    assert env.specs[0] == TaskSpec()  # the env's own task is what a saved policy records
+    assert env._stage(env.active).latency == 0.155
+    assert obs.shape == (12,) and obs[-1] == pytest.approx(2.0)  # 0.2 s in units of 0.1 s
+    assert wrapped.residual.pid.binding.dt == 0.2  # the residual's PID acts at the episode's period
+    obs, *_ = wrapped.step(np.zeros(2))
+    assert obs[-1] == pytest.approx(2.0)
+    assert env.active.unwrapped.world.pose is not None
+
+
+def test_the_period_feature_is_the_bound_period_in_tenths_of_a_second():
+    features = learned.EstimateFeatures(EnvBinding(0.7, 0.16, 0.4, 1.0), period=True)
+    obs = np.array([1.0, -1.4, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    assert features.update(obs)[-1] == pytest.approx(1.6)
+    assert learned.EstimateFeatures(EnvBinding(0.7, 0.16, 0.4, 1.0)).update(obs).shape == (11,)  # without: as before
+
+
+def test_a_period_policy_binds_across_its_range_and_names_the_field_outside_it(period_policy):
+    policy = controllers.make("ppo", path=period_policy)
+    assert policy.config["task"]["control_dt_range"] == [0.1, 0.2]
+    assert policy.config["features"][-1] == "control_dt"
+    for dt in (0.1, 0.15, 0.2):
+        env = gym.make("CartDock-v2", scenario="SC", task=TaskSpec(control_dt=dt))
+        policy.bind(env)
+        obs, _ = env.reset(seed=0)
+        action, _ = policy.predict(obs)
+        assert action.shape == (2,) and np.all(np.isfinite(action))
+    paper = gym.make("CartDock-v2", scenario="SC", **realism_kwargs("paper"))  # 5 Hz, 155 ms
+    policy.bind(paper)
+    for dt in (0.3, 0.05):
+        with pytest.raises(ValueError, match=r"TaskSpec\.control_dt from 0\.1 to 0\.2 s, the env has " + str(dt)):
+            policy.bind(gym.make("CartDock-v2", scenario="SC", task=TaskSpec(control_dt=dt)))
+
+
+def test_a_single_period_policy_still_refuses_another_period(period_policy, tmp_path):
+    import json
+    import shutil
+
+    zip_path = tmp_path / "fixed.zip"
+    shutil.copy(period_policy, zip_path)
+    config = json.loads(period_policy.with_suffix(".json").read_text())
+    del config["task"]["control_dt_range"]
+    zip_path.with_suffix(".json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=r"TaskSpec\.control_dt = 0\.1"):
+        controllers.make("ppo", path=zip_path).bind(gym.make("CartDock-v2", task=TaskSpec(control_dt=0.2)))
+
+
+def test_a_scan_policy_cannot_randomise_the_period():
+    with pytest.raises(ValueError, match="task.control_dt needs observation"):
+        TrainConfig(observation="scan", randomize=("task.control_dt=0.1:0.2",))
+
+
+def test_the_time_penalty_per_second_is_kept_at_every_period():
+    from dock_env.env import RewardSpec
+
+    env = CurriculumEnv(("SC",), randomize=parse_ranges(["task.control_dt=0.2:0.2"]),
+                        reward=RewardSpec(time_penalty=0.1), env_id="CartDock-v2")
+    env.reset(seed=0)
+    assert math.isclose(env.active.unwrapped.reward_spec.time_penalty, 0.2)
