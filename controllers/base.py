@@ -170,6 +170,14 @@ class BatchedController:
             return None
         return self._slots[0].belief.filter.covariance
 
+    @property
+    def belief_nis(self) -> float | None:
+        """The NIS y^T S^-1 y of the last update of the first slot's filter (`controllers.filters.PoseFilter.nis`;
+        None without a filter, or when that update had no measurement)."""
+        if not self._slots or self._slots[0].belief.filter is None:
+            return None
+        return self._slots[0].belief.filter.nis
+
     def observation_batch(self, observation) -> tuple[np.ndarray, bool]:
         """`checked_observation` of ``observation`` (a goal-mode Dict: its ``"observation"``) against the
         bound env's space; ValueError if unbound."""

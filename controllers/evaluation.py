@@ -31,6 +31,12 @@ class TrialResult:
     localizer's measured wall time per observation, ms (the stage's ``last_loc_ms``; 0 without a
     new scan or for the oracle). ``belief_covariances``: the controller's ``belief_covariance``
     (3x3 per observation; NaN: none, as for raw beliefs and controllers without one).
+    ``estimate_stamps`` / ``estimate_covariances`` / ``estimate_evidence``: the delivered
+    estimate's scan stamp (sim s; its pose is C in R at that time), its covariance (3x3) and what
+    fixed its along-rail position (GR's ``debug["refine"]["evidence"]``: ``"legs"`` or
+    ``"far_ends"``; ``""`` when the localizer does not say), NaN / ``""`` without an estimate.
+    ``belief_nis``: the controller's ``belief_nis`` (the NIS of the update its belief made at that
+    observation; NaN without one).
     """
 
     success: bool
@@ -48,6 +54,38 @@ class TrialResult:
     actions: np.ndarray
     loc_ms: np.ndarray
     belief_covariances: np.ndarray
+    estimate_stamps: np.ndarray
+    estimate_covariances: np.ndarray
+    estimate_evidence: np.ndarray
+    belief_nis: np.ndarray
+
+    def truth_at(self, stamps: np.ndarray) -> np.ndarray:
+        """The true pose of C in R at sim times ``stamps`` (NaN rows for NaN stamps): R's pose in C
+        (the inverse of ``truth_cart``) linearly interpolated between observations, then inverted
+        (exact for straight steps; a step turning by dyaw errs by about step length x dyaw / 8)."""
+        robot = np.array([_inverse(row) for row in self.truth_cart])
+        robot[:, 2] = np.unwrap(robot[:, 2])
+        stamps = np.asarray(stamps, dtype=float)
+        out = np.full((len(stamps), 3), np.nan)
+        finite = np.isfinite(stamps)
+        if not finite.any():
+            return out
+        at = np.column_stack([np.interp(stamps[finite], self.times, robot[:, i]) for i in range(3)])
+        out[finite] = [_inverse(row) for row in at]
+        return out
+
+    @property
+    def scan_errors(self) -> np.ndarray:
+        """Each delivered estimate minus the truth at its scan's stamp (NaN where none), yaw wrapped:
+        the localizer's own error, whatever the latency and the sweep (``estimate_errors`` compares
+        with the truth at delivery)."""
+        return _pose_difference(self.raw_estimates, self.truth_at(self.estimate_stamps))
+
+    @property
+    def scan_nees(self) -> np.ndarray:
+        """e^T Sigma^-1 e per delivered estimate, e its `scan_errors` row and Sigma the localizer's
+        covariance (NaN without either): chi-square with 3 degrees of freedom if Sigma is honest."""
+        return _quadratic_forms(self.scan_errors, self.estimate_covariances)
 
     @property
     def estimate_errors(self) -> np.ndarray:
@@ -62,11 +100,22 @@ class TrialResult:
     def belief_nees(self) -> np.ndarray:
         """e^T P^-1 e per observation, e the belief's error and P its covariance (NaN without either):
         chi-square with 3 degrees of freedom for a consistent filter."""
-        errors, covariances = self.belief_errors, self.belief_covariances
-        nees = np.full(len(errors), np.nan)
-        for k in np.flatnonzero(np.isfinite(errors).all(axis=1) & np.isfinite(covariances).all(axis=(1, 2))):
-            nees[k] = float(errors[k] @ np.linalg.solve(covariances[k], errors[k]))
-        return nees
+        return _quadratic_forms(self.belief_errors, self.belief_covariances)
+
+
+def _quadratic_forms(errors: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+    """e_k^T P_k^-1 e_k per row (NaN where e_k or P_k is not finite)."""
+    out = np.full(len(errors), np.nan)
+    for k in np.flatnonzero(np.isfinite(errors).all(axis=1) & np.isfinite(covariances).all(axis=(1, 2))):
+        out[k] = float(errors[k] @ np.linalg.solve(covariances[k], errors[k]))
+    return out
+
+
+def _inverse(pose) -> tuple[float, float, float]:
+    """The inverse of the rigid motion (x, y, yaw)."""
+    x, y, yaw = pose
+    c, s = np.cos(yaw), np.sin(yaw)
+    return (-(c * x + s * y), s * x - c * y, -yaw)
 
 
 def _pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -123,18 +172,31 @@ class TrialRecorder:
         self.beliefs: list = []
         self.covariances: list = []
         self.actions: list = []
+        self.stamps: list = []
+        self.estimate_covariances: list = []
+        self.evidence: list = []
+        self.nis: list = []
 
     def record(self, info) -> None:
         self.truth.append(_row(info["truth"]))
         self.cart.append(_row(info["truth_cart"]))
-        self.raw.append(_row(info["estimate"].pose if info["estimate"] is not None else None))
+        estimate = info["estimate"]
+        self.raw.append(_row(estimate.pose if estimate is not None else None))
         self.loc_ms.append(self.stage.last_loc_ms)
+        stamp = None if estimate is None else (info["time"] if estimate.stamp is None else estimate.stamp)
+        self.stamps.append(np.nan if stamp is None else float(stamp))
+        covariance = None if estimate is None else estimate.covariance
+        self.estimate_covariances.append(_NAN_COVARIANCE if covariance is None else np.asarray(covariance, float))
+        refine = {} if estimate is None else estimate.debug.get("refine") or {}
+        self.evidence.append(str(refine.get("evidence", "")))
 
     def act(self, controller, action) -> None:
         self.beliefs.append(_row(getattr(controller, "belief", None)))
         covariance = getattr(controller, "belief_covariance", None)
         self.covariances.append(_NAN_COVARIANCE if covariance is None else np.asarray(covariance, dtype=float))
         self.actions.append(np.asarray(action, dtype=float).reshape(2))
+        nis = getattr(controller, "belief_nis", None)
+        self.nis.append(np.nan if nis is None else float(nis))
 
     def result(self, info, success: bool, collided: bool, terminated: bool, final_phase: str,
                stop_errors: tuple[float, float, float]) -> TrialResult:
@@ -147,4 +209,7 @@ class TrialRecorder:
             stop_errors=stop_errors, pin_errors=_row(info["pin_errors"]), times=np.arange(steps + 1) * self.dt,
             truth_in_stop=np.array(self.truth), truth_cart=np.array(self.cart), raw_estimates=np.array(self.raw),
             beliefs=np.array(beliefs), actions=np.array(self.actions).reshape(-1, 2), loc_ms=np.array(self.loc_ms),
-            belief_covariances=np.array(covariances).reshape(-1, 3, 3))
+            belief_covariances=np.array(covariances).reshape(-1, 3, 3), estimate_stamps=np.array(self.stamps),
+            estimate_covariances=np.array(self.estimate_covariances).reshape(-1, 3, 3),
+            estimate_evidence=np.array(self.evidence, dtype=str),
+            belief_nis=np.array([*self.nis, np.nan]))

@@ -22,7 +22,9 @@ TRIAL_COLUMNS = ["trial_id", "condition", "scenario", "localizer", "controller",
                  "rep", "seed", "success", "collided", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg",
                  "steps", "time_to_stop_s", "est_rate", "est_y_jitter_mm", "est_yaw_jitter_deg",
                  "belief_y_jitter_mm", "belief_yaw_jitter_deg", "loc_ms_median", "profile", "deskew",
-                 "start_distance_m", "variant", "prior", "belief_nees_mean", "belief_nees_within_95"]
+                 "start_distance_m", "variant", "prior", "belief_nees_mean", "belief_nees_within_95",
+                 "belief_nis_mean", *(f"scan_{measure}_{evidence}" for evidence in ("legs", "far_ends")
+                                      for measure in ("count", "nees_mean", "along_lag1"))]
 # a docking trial's columns besides those (TrialSpec.docking; controllers.docking.DockingResult); times in sim s
 DOCKING_COLUMNS = ["docking", "attempts", "attempt_s", "dock_time_s", "retry_cost_s", "first_success",
                    "failure_reason", "dock_state"]
@@ -39,6 +41,32 @@ def _consistency(nees: np.ndarray) -> dict:
     if not len(finite):
         return {"belief_nees_mean": float("nan"), "belief_nees_within_95": float("nan")}
     return {"belief_nees_mean": float(finite.mean()), "belief_nees_within_95": float(np.mean(finite <= NEES_95))}
+
+
+def _scan_consistency(result) -> dict:
+    """Per evidence class of the localizer's estimates (``legs``, ``far_ends``: what fixed the
+    along-rail position, `controllers.evaluation.TrialResult.estimate_evidence`): how many were
+    delivered, their mean NEES against the truth at their scan's stamp (`TrialResult.scan_nees`;
+    NaN without a covariance) and the lag-1 autocorrelation of their along-rail error e (in C's
+    axis), r1 = sum e_k e_k+1 / sqrt(sum e_k^2 sum e_k+1^2) over consecutive estimates of that
+    class, taken about 0 rather than the trial's mean, so a bias that lasts the approach counts as
+    correlation (NaN with fewer than 3 pairs). And the belief's mean NIS (NaN without a filter)."""
+    errors, nees = result.scan_errors, result.scan_nees
+    yaw = result.truth_at(result.estimate_stamps)[:, 2]
+    along = np.cos(yaw) * errors[:, 0] + np.sin(yaw) * errors[:, 1]
+    nis = result.belief_nis[np.isfinite(result.belief_nis)]
+    out = {"belief_nis_mean": float(nis.mean()) if len(nis) else float("nan")}
+    for evidence in ("legs", "far_ends"):
+        mine = (result.estimate_evidence == evidence) & np.isfinite(along)
+        finite = nees[mine & np.isfinite(nees)]
+        e = along[mine]
+        pairs = len(e) - 1
+        r1 = (float(np.sum(e[:-1] * e[1:]) / math.sqrt(np.sum(e[:-1] ** 2) * np.sum(e[1:] ** 2)))
+              if pairs >= 3 and np.sum(e[:-1] ** 2) > 0 and np.sum(e[1:] ** 2) > 0 else float("nan"))
+        out |= {f"scan_count_{evidence}": int(mine.sum()),
+                f"scan_nees_mean_{evidence}": float(finite.mean()) if len(finite) else float("nan"),
+                f"scan_along_lag1_{evidence}": r1}
+    return out
 
 
 def _jitter(errors: np.ndarray) -> float:
@@ -81,6 +109,7 @@ def run_one(spec: TrialSpec) -> dict:
         "loc_ms_median": float(np.median(finite_ms)) if len(finite_ms) else 0.0,
         "profile": spec.profile, "deskew": spec.deskew, "start_distance_m": spec.start_distance,
         "variant": spec.variant, "prior": spec.prior, **_consistency(result.belief_nees),
+        **_scan_consistency(result),
     }
     if docking is not None:
         row |= docking_columns(spec.docking, docking)

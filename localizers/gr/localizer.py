@@ -189,8 +189,10 @@ class GRLocalizer:
         self.config = hfd_config(self.cart, self.params)
         self.reference = build_reference(self.cart, self.params, self.config)
         p = self.params
+        lidar = p.lidar or LidarSpec()
         self.refine_config = RefineConfig(p.band, p.mouth_window, p.mouth_search, p.min_leg_points,
-                                          p.gap_max * self.cart.rail_length, beam_model(p.lidar or LidarSpec()))
+                                          p.gap_max * self.cart.rail_length, beam_model(lidar),
+                                          lidar.mount_sigma_xy, lidar.mount_sigma_yaw)
         self.coarse_refine_config = dataclasses.replace(self.refine_config, band=p.coarse_band * p.band)
         self.score_band = p.coarse_band * p.band if p.refine else p.band  # candidates' inliers at their seeds
         self.prior_config, self.leg_config = prior_configs(self.cart, p)

@@ -142,6 +142,7 @@ import numpy as np
 from dock_env.geometry import Pose2D
 from dock_env.specs import CartSpec
 from localizers.gr.beams import BeamModel
+from localizers.gr.mount_covariance import mount_covariance
 
 _MAD_TO_SIGMA = 1.4826
 _SIGMA_FLOOR = 1e-4  # m: no evidence is ever taken as exact
@@ -163,6 +164,8 @@ class RefineConfig:
     min_leg_points: int
     max_gap: float
     beams: BeamModel
+    mount_sigma_xy: float = 0.0  # m, the lidar's calibration error (`localizers.gr.mount_covariance`)
+    mount_sigma_yaw: float = 0.0  # rad
 
 
 # The kernels' results are named tuples, which compiled code builds and reads by field.
@@ -613,7 +616,8 @@ def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_of
 
 def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
     """(pin pose, covariance, info) refined from the faithful ``pose``, or None if the rails have no points
-    (before or after the rail fit turns the frame)."""
+    (before or after the rail fit turns the frame). The covariance is the fit's (steps 2-4) plus what
+    the lidar's mount calibration error adds (`localizers.gr.mount_covariance`; zero without one)."""
     r = _refine(np.ascontiguousarray(points, dtype=float), pose.x, pose.y, pose.yaw, cart.rail_gap / 2,
                 cart.rail_length / 2, cart.leg_length, cart.half_width, *cart.goal_offset, cfg.band,
                 cfg.mouth_window, cfg.mouth_search, cfg.min_leg_points, cfg.max_gap, cfg.beams)
@@ -623,4 +627,6 @@ def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
             "legs": tuple(s for s, used in zip(_SIDES, (r.leg_left, r.leg_right), strict=True) if used),
             "rail_sides": tuple(s for s, used in zip(_SIDES, (r.rail_left, r.rail_right), strict=True) if used),
             "sigma_along": r.sigma_along, "far_end_unseen": r.far_end_unseen}
-    return Pose2D(r.x, r.y, r.yaw), r.covariance, info
+    covariance = r.covariance + mount_covariance(np.array([r.x, r.y]), cfg.beams.mounts, cfg.mount_sigma_xy,
+                                                 cfg.mount_sigma_yaw)
+    return Pose2D(r.x, r.y, r.yaw), covariance, info

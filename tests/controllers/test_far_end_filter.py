@@ -115,7 +115,8 @@ def test_the_trials_belief_nees_is_the_quadratic_form_of_its_error():
     cov = np.array([np.diag([1e-4, 1e-4, 1e-4]), np.diag([1e-4, 4e-4, 1e-4]), np.full((3, 3), np.nan)])
     empty = np.zeros((3, 3))
     result = TrialResult(True, False, True, 2, "stop", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), np.arange(3) * 0.1,
-                         empty, truth, empty, beliefs, np.zeros((2, 2)), np.zeros(3), cov)
+                         empty, truth, empty, beliefs, np.zeros((2, 2)), np.zeros(3), cov,
+                         np.full(3, np.nan), np.full((3, 3, 3), np.nan), np.full(3, ""), np.full(3, np.nan))
     # 0.01^2 / 1e-4 = 1; 0.02^2 / 4e-4 + 0.01^2 / 1e-4 = 1 + 1 = 2; no belief: NaN
     np.testing.assert_allclose(result.belief_nees, [1.0, 2.0, np.nan])
 
