@@ -16,6 +16,14 @@ Actions: the dead zone of `controllers.learned.apply_deadzone`, as for every lea
 The policy JSON's ``features_extractor`` (`controllers.scan_cnn.extractor_record`) rebuilds the
 network (`controllers.scan_cnn.policy_kwargs`); `controllers.make("ppo", path=...)` picks this
 class for a JSON that has one.
+
+Other lidars. A policy reads the scan shape and range it was trained on. By default an env with
+another beam count or range is refused (ValueError naming the `LidarSpec` field). A policy whose
+JSON says ``"scan_adapter": "resample"`` instead observes such an env through `ResampledScan`: each
+unit's ranges taken at the nearest beam angle of the env's lidar (nearest, not interpolated: an
+interpolated range between a rail and the wall behind it would be a return from neither), and any
+beam at or beyond the env's ``range_max`` read as "no return", the trained ``range_max``. The
+number of units and the field of view must still match.
 """
 
 from __future__ import annotations
@@ -33,6 +41,40 @@ def is_scan_cnn_policy(algo: str, path=None) -> bool:
     """True if the saved ``algo`` policy at ``path`` (default: the shipped one) records a features extractor."""
     zip_path = policy_io.resolve_policy_path(algo, path)
     return "features_extractor" in policy_io.read_config(zip_path, algo)
+
+
+class ResampledScan(ScanObservation):
+    """A `ScanObservation` at a fixed ``scan_shape`` (units, beams) and ``range_max``, whatever the env's
+    beam count and range (module docstring, Other lidars): beam j of N reads the env's beam
+    floor(j (n - d) / (N - d) + 1/2) of n (d = 0 for a full circle, 1 otherwise), and a range that is not
+    finite or at least the env's ``range_max`` reads ``range_max``. ``circular``: the units the
+    policy was trained on saw a full circle."""
+
+    def __init__(self, env, scan_shape, range_max: float, circular: bool):
+        super().__init__(env)
+        spec = self.sensing.lidar_spec
+        units, beams = (int(n) for n in scan_shape)
+        if len(spec.mounts) != units:
+            raise ValueError(f"the policy was trained on {units} lidar units (LidarSpec.mounts), the env has "
+                             f"{len(spec.mounts)}")
+        if bool(spec.full_circle) != bool(circular):
+            raise ValueError(f"the policy was trained on {'full-circle' if circular else 'partial'} lidars "
+                             f"(LidarSpec.field_of_view), the env's are {'full' if spec.full_circle else 'partial'}")
+        n, d = int(spec.n_beams), 0 if spec.full_circle else 1
+        self._source_shape, self._source_max = (units, n), float(spec.range_max)
+        self._index = np.floor(np.arange(beams) * (n - d) / max(beams - d, 1) + 0.5).astype(int) % n
+        self.range_max, self.scan_shape = float(range_max), (units, beams)
+        space = self.observation_space
+        assert isinstance(space, spaces.Dict)  # ScanObservation's
+        self.observation_space = spaces.Dict({**space.spaces,
+                                              "ranges": spaces.Box(0.0, self.range_max, self.scan_shape, np.float32)})
+
+    def _observe(self, info: dict) -> dict:
+        obs = super()._observe(info)
+        ranges = np.asarray(self.sensing.scan.ranges, np.float64).reshape(self._source_shape)
+        seen = np.isfinite(ranges) & (ranges < self._source_max)
+        ranges = np.minimum(np.where(seen, ranges, self.range_max), self.range_max)
+        return {**obs, "ranges": ranges[:, self._index].astype(np.float32)}
 
 
 class ScanPolicyController(BatchedController):
@@ -65,10 +107,15 @@ class ScanPolicyController(BatchedController):
 
     def wrap_env(self, env):
         """``env`` as this policy observes it: a `ScanObservation` of it (``env`` itself if it is one);
-        ValueError if its lidars are not those the policy was trained with."""
+        ValueError if its lidars are not those the policy was trained with (with the JSON's
+        ``scan_adapter`` "resample": a `ResampledScan` to the trained shape and range, ValueError if
+        the number of units or the field of view differ)."""
+        kwargs = self.extractor["kwargs"]
+        if self.config.get("scan_adapter") == "resample":
+            inner = env.env if isinstance(env, ScanObservation) else env
+            return ResampledScan(inner, self.scan_shape, kwargs["range_max"], kwargs["circular"])
         wrapped = env if isinstance(env, ScanObservation) else ScanObservation(env)
         spec = wrapped.unwrapped.lidar_spec
-        kwargs = self.extractor["kwargs"]
         if wrapped.scan_shape != self.scan_shape:
             raise ValueError(f"{self.path.name} was trained on {self.scan_shape[0]} lidar units x "
                              f"{self.scan_shape[1]} beams (LidarSpec.mounts, LidarSpec.n_beams); the env has "

@@ -21,7 +21,9 @@ Targets. The controller passes the policy's output r through the dead zone a = s
 expert command a is its preimage nearest to zero, r = sign(a) (w + (1 - w) |a|) (0 for a = 0): the
 policy reproduces the expert exactly where it regresses exactly, and a stop (a = 0) is any output
 within +-w. The odometry is not normalised (m/s and rad/s are of order 1; commands are in [-1, 1]);
-the ranges go through ScanCNN's log map.
+the ranges go through ScanCNN's log map. The policy observes an env with another beam count or
+range through `controllers.scan_policy.ResampledScan` (``"scan_adapter": "resample"`` in its JSON),
+as its demonstrations were collected.
 """
 
 from __future__ import annotations
@@ -179,7 +181,8 @@ def policy_record(config: ImitateConfig, command: str | None) -> dict:
     robot, task = RobotSpec(), TaskSpec()
     return {"features_extractor": extractor_record(config), "algo": "ppo", "observation": "scan",
             "features_version": FEATURES_VERSION, "features": "ScanObservation: ranges, odometry, command",
-            "deadzone": config.deadzone, "normalize": False, "her": False, "net_arch": list(config.net_arch),
+            "deadzone": config.deadzone, "normalize": False, "scan_adapter": "resample", "her": False,
+            "net_arch": list(config.net_arch),
             "task": {"stop_distance": task.stop_distance, "control_dt": task.control_dt},
             "robot": {"v_max": robot.v_max, "omega_max": robot.omega_max}, "belief": None, "residual": None,
             "residual_base": None, "trained_by": "imitation: behaviour cloning then DAgger of " + EXPERT,

@@ -14,9 +14,10 @@ the expert's command is the one executed (1: expert demonstrations; 0: the learn
 
 Episodes come from `experiments.runner.spec.TrialSpec` lists built as the studies build theirs
 (`demo_specs`: the paper protocol's starts, the hard set's, the robustness families'), from seeds of
-their own (``base_seed``; the studies' default is 0). A trial whose lidar gives scans of another
-shape or range than the default `LidarSpec` (``coarse_lidar``, ``short_range``) is left out: one
-policy network reads one scan shape.
+their own (``base_seed``; the studies' default is 0). A trial whose lidar has another beam count or
+range than the default `LidarSpec` (``coarse_lidar``, ``short_range``) is observed through
+`controllers.scan_policy.ResampledScan` at the default shape and range, as the policy will observe it
+(its JSON's ``scan_adapter``); one with another number of units or field of view is left out.
 
 Minari layout (`write_dataset`, arrow storage): one Minari episode per CartDock episode, with
 
@@ -47,6 +48,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from controllers.scan_policy import ResampledScan
 from dock_env.scan_observation import SCAN_OBSERVATION_KEYS, ScanObservation
 from dock_env.specs import LidarSpec
 from experiments.imitation.config import DEFAULT_DATASET_ID, DEMO_SETS, EXPERT
@@ -156,18 +158,17 @@ def run_episode(spec, actor: Actor | None = None, beta: float = 1.0, rng: np.ran
                 iteration: int = 0) -> Episode | None:
     """One episode of trial ``spec``: each step the expert (PID on GR) labels the scan observation, and its
     command is executed with probability ``beta`` (drawn per step from ``rng``), ``actor``'s otherwise
-    (``actor`` None: always the expert's). None if the trial's scans do not have the default shape and
-    range (module docstring)."""
+    (``actor`` None: always the expert's). None if the trial's lidar has another number of units or
+    field of view than the default (module docstring)."""
     import controllers
     from experiments.runner.conditions import make_env
 
     env = make_env(spec)
     try:
         shadow = LastObservation(env)
-        scan_env = ScanObservation(shadow)
-        lidar, default = env.unwrapped.lidar_spec, LidarSpec()
-        if scan_env.scan_shape != default_scan_shape() or not (
-                np.isclose(lidar.range_max, default.range_max) and np.isclose(lidar.range_min, default.range_min)):
+        try:
+            scan_env = ResampledScan(shadow, default_scan_shape(), LidarSpec().range_max, LidarSpec().full_circle)
+        except ValueError:  # another number of units or field of view
             return None
         expert = controllers.make("pid")
         expert.bind(env)
