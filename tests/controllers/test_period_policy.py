@@ -100,3 +100,30 @@ def test_the_time_penalty_per_second_is_kept_at_every_period():
                         reward=RewardSpec(time_penalty=0.1), env_id="CartDock-v2")
     env.reset(seed=0)
     assert math.isclose(env.active.unwrapped.reward_spec.time_penalty, 0.2)
+
+
+def test_the_learned_study_runs_a_period_policy_at_5_hz_and_leaves_out_one_that_cannot(period_policy):
+    from experiments.runner.conditions import make_env
+    from experiments.studies.learned.study import HARSH_WORN_ROBOT, PolicyEntry, learned_trials
+
+    sets = learned_trials(localizers=("gr",), sets=("paper", "realism", "realism_prior", "worn_harsh"), quick=True,
+                          policies=(PolicyEntry("", None), PolicyEntry("tiny", str(period_policy))))
+    labels = {name: {t.controller_label for t in specs} for name, specs in sets.items()}
+    assert {"ppo", "pid@base", "ppo@tiny", "pid@tiny.base"} <= labels["paper"]
+    for name in ("realism", "realism_prior"):  # the shipped policy (0.1 s only) has no rows at 5 Hz
+        assert "ppo" not in labels[name] and "pid@base" not in labels[name]
+        assert {"ppo@tiny", "ppo+ekf@tiny", "pid", "pid+ekf"} <= labels[name]
+        assert all(t.profile == "paper" and t.deskew and t.prior == (name == "realism_prior") for t in sets[name])
+    paper = {(t.scenario, t.start_y, t.seed) for t in sets["paper"]}
+    assert {(t.scenario, t.start_y, t.seed) for t in sets["realism"]} == paper  # paired with the paper set
+    harsh = next(t for t in sets["worn_harsh"] if t.controller_label == "pid")
+    robot = make_env(harsh).unwrapped.robot
+    assert (robot.mass, robot.accel_max, robot.motor_lag) == (120.0, 0.25, 0.15) == tuple(
+        HARSH_WORN_ROBOT[k] for k in ("mass", "accel_max", "motor_lag"))
+    assert (robot.odom_scale_sigma, robot.odom_v_sigma, robot.odom_omega_sigma) == (0.03, 0.02, 0.02)
+
+
+def test_the_residual_pid_runs_on_the_policys_belief_filter(period_policy):
+    policy = controllers.make("ppo", path=period_policy, filter="ekf")
+    assert policy.residual.pid.filter_name == "ekf"
+    assert controllers.make("ppo", path=period_policy).residual.pid.filter_name is None

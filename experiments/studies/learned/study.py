@@ -27,7 +27,8 @@ by trial id, not by their condition column.
 latency, mixed pixels, incidence effects, mount errors), de-skewed, prior-free; `realism_prior`:
 the same trials with the navigation prior; `worn_harsh`: the drive `HARSH_WORN_ROBOT`. A policy
 trained at 0.1 s only cannot bind at 5 Hz (ValueError naming ``TaskSpec.control_dt``): give the
-realism sets a policy trained across control periods (`controllers.learned`).
+realism sets a policy trained across control periods (`controllers.learned`); a policy that
+cannot bind to a set's envs has no rows in it (`binds_in_set`), the others run as usual.
 
 Policies. Any number of saved policies, estimate or scan observation (`parse_policies`:
 ``shipped``, ``PATH`` or ``LABEL=PATH``), meet the baselines on the same trials; the shipped one
@@ -36,7 +37,8 @@ is controller ``ALGO``, another ``ALGO@LABEL`` (`protocol.TrialSpec.policy_label
 (`experiments.studies.learned.policy_record`) join the table. A residual policy (PID's command plus a learned
 correction) also brings its base PID alone, controller ``pid@base`` (``pid@LABEL.base``): PID with
 the parameters the policy runs on, so the tables tell what the learning adds from what a retuned
-PID gives (`residual_base_entry`; with ``pid`` among the baselines).
+PID gives (`residual_base_entry`; with ``pid`` among the baselines). On the realism sets each
+estimate policy also runs on the EKF belief, controller ``ALGO+ekf`` (`FILTERED_POLICY_SETS`).
 
 On top of the shared summaries it writes, per set, localizer and controller:
 ``learned.json``, ``learned.md`` and ``learned.csv`` with the success rate and its Wilson 95 %
@@ -70,6 +72,12 @@ HARSH_WORN_ROBOT: dict = {"odom_scale_sigma": 0.03, "odom_v_sigma": 0.02, "odom_
                           "motor_lag": 0.15, "accel_max": 0.25, "mass": 120.0}
 HARD_SCENARIOS = (*PAPER_SCENARIOS, "random")
 SHIPPED = "shipped"  # the --policy word for the shipped policy
+#: The sets where each estimate policy also runs on the EKF belief (controller ``ALGO+ekf``, its
+#: residual PID on the same belief), beside ``pid+ekf``: under the paper profile GR's raw estimates
+#: of the far rail ends are biased in TW (walls behind the cart), which the EKF's odometry model smooths.
+REALISM_SETS = ("realism", "realism_prior")  # the sets under the paper realism profile (5 Hz)
+FILTERED_POLICY_SETS = REALISM_SETS
+POLICY_FILTER = "ekf"
 
 
 @dataclass(frozen=True)
@@ -191,6 +199,38 @@ def residual_base_entry(algo: str, policy: PolicyEntry) -> PolicyEntry | None:
     return PolicyEntry(f"{policy.label}.base" if policy.label else "base", str(zip_path))
 
 
+def set_task(name: str):
+    """The `TaskSpec` of a trial set's envs (the realism sets': the paper profile's 5 Hz loop)."""
+    from dock_env import TaskSpec
+    from dock_env.realism import realism_kwargs
+
+    return realism_kwargs("paper")["task"] if name in REALISM_SETS else TaskSpec()
+
+
+def binds_in_set(algo: str, policy: PolicyEntry, name: str) -> bool:
+    """Whether ``policy`` binds to the envs of set ``name`` (their control period); one that does not
+    (trained at 0.1 s only, in a realism set) has no rows in that set, nor does its base PID."""
+    from controllers import policy_io
+    from controllers.base import EnvBinding
+    from dock_env import RobotSpec
+
+    zip_path = policy_io.resolve_policy_path(algo, policy.path)
+    config = policy_io.read_config(zip_path, algo)
+    robot = RobotSpec(v_max=config["robot"]["v_max"], omega_max=config["robot"]["omega_max"])
+    try:
+        policy_io.check_trained_specs(config, zip_path, EnvBinding.from_specs(set_task(name), robot))
+    except ValueError:
+        return False
+    return True
+
+
+def _estimate_policy(algo: str, policy: PolicyEntry) -> bool:
+    from controllers import policy_io
+
+    zip_path = policy_io.resolve_policy_path(algo, policy.path)
+    return policy_io.read_config(zip_path, algo).get("observation", "estimate") == "estimate"
+
+
 def learned_trials(algo: str = "ppo", localizers: Sequence[str] = ("oracle", "gr"),
                    baselines: Sequence[str] = BASELINES, reps: int = 3, base_seed: int = 0,
                    quick: bool = False, sets: Sequence[str] = DEFAULT_SETS,
@@ -211,8 +251,13 @@ def learned_trials(algo: str = "ppo", localizers: Sequence[str] = ("oracle", "gr
     for name in sets:
         specs = TRIAL_SETS[name](request, list(baselines)) if baselines else []
         for policy in policies:
+            if not binds_in_set(algo, policy, name):
+                continue
             specs += [replace(spec, controller_path=policy.path or "", policy_label=policy.label)
                       for spec in TRIAL_SETS[name](request, [algo])]
+            if name in FILTERED_POLICY_SETS and _estimate_policy(algo, policy):
+                specs += [replace(spec, controller_path=policy.path or "", policy_label=policy.label)
+                          for spec in TRIAL_SETS[name](request, [f"{algo}+{POLICY_FILTER}"])]
             base = residual_base_entry(algo, policy)
             if base is not None and "pid" in baselines:
                 specs += [replace(spec, controller_path=base.path, policy_label=base.label)
