@@ -62,6 +62,10 @@ parameters follow the lidar the env simulates.
   ``header.stamp``; its points are in R at that time), or, with ``deskew=True``, with the time the
   scan completed: its points are first moved into R at that time by `dock_env.deskew.deskew` with
   the odometry twist of the step (constant velocity over the scan).
+- **The sweep's covariance.** A timed scan's estimate has its covariance grown by what the sweep
+  leaves in it (`dock_env.sweep_covariance`): without de-skew the motion over the sweep, with it
+  the odometry's error over the sweep (the drive's noise, `RobotSpec`); the localizer cannot
+  know either. The pose is left as the localizer made it.
 - **Latency.** An estimate computed at step time t is delivered at the first step at or after
   ``t + latency`` (the localizer's compute time, e.g. the paper's 155 ms for GR); when several
   are due, the newest is delivered and older ones are dropped. ``est_age`` = now - stamp.
@@ -78,6 +82,7 @@ float32 ``LaserScan`` messages, so a recorded bag replays to the same estimates)
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
 import time
@@ -94,7 +99,8 @@ from dock_env.geometry import compose, inverse
 from dock_env.lidar import LidarScan
 from dock_env.localization import CartEstimate, PosePrior, resolve_localizer
 from dock_env.robot import odometry_displacement
-from dock_env.specs import CartSpec, LidarSpec
+from dock_env.specs import CartSpec, LidarSpec, RobotSpec
+from dock_env.sweep_covariance import sweep_covariance, twist_covariance
 
 _EPS = 1e-9  # s: sim-time comparisons
 
@@ -125,6 +131,7 @@ class SensingEnv(Protocol):
 
     cart: CartSpec
     lidar_spec: LidarSpec
+    robot: RobotSpec
     estimate_space: spaces.Box
     observation_mode: str
     estimate_age: bool
@@ -250,9 +257,24 @@ class LocalizationStage(gym.Wrapper):
         if self.tracks:
             estimate = self._on_track(estimate, points)
         loc_ms = (time.perf_counter() - start) * 1000.0
+        estimate = self._with_sweep(estimate, info["odometry"], now)
         if (self.use_prior or self.tracks) and estimate is not None:
             self.prior = PosePrior(estimate.pose, np.diag(self.TRACK_SIGMA**2))
         return _stamped(estimate, stamp), loc_ms
+
+    def _with_sweep(self, estimate: CartEstimate | None, odometry, now: float) -> CartEstimate | None:
+        """``estimate`` with its covariance grown by what the sweep of a timed scan leaves in it
+        (`dock_env.sweep_covariance`: the whole motion without de-skew, odometry's error with it);
+        unchanged for an instantaneous scan or an estimate without a covariance."""
+        scan = self.sensing.scan
+        if estimate is None or estimate.covariance is None or scan.scan_time <= 0 or not len(scan.points):
+            return estimate
+        v, omega = odometry
+        reference = now - scan.stamp if self.deskew else 0.0
+        grown = estimate.covariance + sweep_covariance(
+            scan.points, scan.point_times, reference, estimate.pose, self.sensing.cart,
+            twist_covariance(v, omega, self.deskew, self.sensing.robot))
+        return dataclasses.replace(estimate, covariance=grown)
 
     def _on_track(self, estimate: CartEstimate | None, points: np.ndarray) -> CartEstimate | None:
         """The estimate the track keeps (module docstring, "The track"): before the first one, ``estimate``
