@@ -185,9 +185,21 @@ def realism_estimators_table(folder: Path) -> list[str]:
 
     rows = [[r.variant, "yes" if str(r.prior).lower() in ("true", "1") else "no", r.controller,
              f"{r.docked}/{r.n}", pair(r, "x_mm", 1), pair(r, "y_mm", 1), pair(r, "yaw_deg", 2), r.lost_vs_raw,
-             _num(r.nees_mean, 1), _num(r.nees_within_95, 2)] for r in t.itertuples()]
+             _num(r.nees_mean, 1), _num(r.nees_within_95, 2), _num(getattr(r, "nis_mean", float("nan")), 1)]
+            for r in t.itertuples()]
     return _table(["profile", "prior", "controller", "docked", "\\|x\\| mm median / max", "\\|y\\| mm median / max",
-                   "\\|yaw\\| deg median / max", "lost vs raw", "NEES (3)", "NEES within 95 % (0.95)"], rows)
+                   "\\|yaw\\| deg median / max", "lost vs raw", "NEES (3)", "NEES within 95 % (0.95)", "NIS (3)"],
+                  rows)
+
+
+def realism_consistency_table(folder: Path) -> list[str]:
+    """GR's per-scan NEES per profile variant, prior arm and evidence (``consistency.csv``)."""
+    t = _csv(folder, "consistency.csv")
+    rows = [[r.variant, "yes" if str(r.prior).lower() in ("true", "1") else "no", r.evidence.replace("_", " "),
+             r.scans, _num(r.nees_mean, 2), _num(r.r1, 2), f"{_num(r.band_low, 2)}-{_num(r.band_high, 2)}", r.verdict]
+            for r in t.itertuples()]
+    return _table(["profile", "prior", "evidence", "estimates", "mean NEES (3)", "lag-1 r", "95 % band", "verdict"],
+                  rows)
 
 
 def sensitivity_table(folder: Path) -> list[str]:
@@ -293,7 +305,8 @@ def bench_table(folder: Path) -> list[str]:
 #: Block name -> renderer (results folder -> Markdown lines).
 TABLES: dict[str, Callable[[Path], list[str]]] = {
     "paper": paper_table, "paper-scenarios": paper_scenarios_table, "filters": filters_table,
-    "realism": realism_table, "realism-estimators": realism_estimators_table, "sensitivity": sensitivity_table,
+    "realism": realism_table, "realism-estimators": realism_estimators_table,
+    "realism-consistency": realism_consistency_table, "sensitivity": sensitivity_table,
     "sweep": sweep_table,
     "robustness": robustness_table, "learned": learned_table, "learned-scan": learned_table, "bench": bench_table,
     "docking": docking_table,

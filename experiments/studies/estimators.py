@@ -9,8 +9,9 @@ largest |x|, |y|, |yaw| at the stop over the docked trials, ``lost_vs_raw``: the
 docked and this estimator did not (a filter must never cost a trial raw GR docks), and the
 belief's consistency over all its trials: ``nees_mean``, the mean of the trials' mean NEES (3 for
 a consistent filter), and ``nees_within_95``, the mean share of steps whose NEES lies within the
-chi-square 95 % bound (0.95 for a consistent filter); NaN for raw GR, whose belief has no
-covariance (`experiments.runner.trial`).
+chi-square 95 % bound (0.95 for a consistent filter), and ``nis_mean``, the mean of the trials'
+mean NIS of the filter's updates (3 when its innovations are as large as it predicts); NaN for
+raw GR, whose belief has no covariance (`experiments.runner.trial`).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ RAW = "pid"  # the controller on raw GR estimates every estimator is compared wi
 KEYS = ["variant", "prior", "controller"]
 MEASURES = ("success_pct", "success_low_pct", "success_high_pct", "median_abs_x_mm", "max_abs_x_mm",
             "median_abs_y_mm", "max_abs_y_mm", "median_abs_yaw_deg", "max_abs_yaw_deg")
-COLUMNS = [*KEYS, "n", "docked", *MEASURES, "lost_vs_raw", "nees_mean", "nees_within_95"]
+COLUMNS = [*KEYS, "n", "docked", *MEASURES, "lost_vs_raw", "nees_mean", "nees_within_95", "nis_mean"]
 #: (median column, max column, label, tolerance key) of the error panels.
 _PANELS = (("median_abs_x_mm", "max_abs_x_mm", "|x| at the stop [mm]", "x_err_mm"),
            ("median_abs_y_mm", "max_abs_y_mm", "|y| at the stop [mm]", "y_err_mm"),
@@ -52,17 +53,18 @@ def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame
     table = outcome_table(gr, KEYS)
     pair = ["variant", "prior", "scenario", "start_y_mm", "start_yaw_deg", "rep"]
     raw = gr[gr["controller"] == RAW].set_index(pair)["success"].astype(bool)
-    lost, nees, within = [], [], []
+    lost, nees, within, nis = [], [], [], []
     for r in table.itertuples():
         mine = gr[(gr["variant"] == r.variant) & (gr["prior"] == r.prior) & (gr["controller"] == r.controller)]
         raw_docked = raw.reindex(mine.set_index(pair).index)
         lost.append(int((raw_docked.fillna(False).to_numpy(bool) & ~mine["success"].astype(bool).to_numpy()).sum()))
         nees.append(_mean(mine, "belief_nees_mean"))
         within.append(_mean(mine, "belief_nees_within_95"))
+        nis.append(_mean(mine, "belief_nis_mean"))
     variants = {name: (PROFILES.index(name.removesuffix("-deskew")), name.endswith("-deskew"))
                 for name in set(gr["variant"])}
     controllers = {name: k for k, name in enumerate(dict.fromkeys([RAW, *gr["controller"]]))}
-    table = table.assign(lost_vs_raw=lost, nees_mean=nees, nees_within_95=within,
+    table = table.assign(lost_vs_raw=lost, nees_mean=nees, nees_within_95=within, nis_mean=nis,
                          _v=table["variant"].map(variants), _c=table["controller"].map(controllers))
     return table.sort_values(["_v", "prior", "_c"], kind="stable")[COLUMNS].reset_index(drop=True)
 

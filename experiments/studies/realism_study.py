@@ -19,6 +19,8 @@ if TYPE_CHECKING:  # the heavy modules are imported where used: `cartdock realis
 REALISM_CSV = "realism.csv"
 ESTIMATORS_CSV = "estimators.csv"
 ESTIMATORS_FIGURE = "figures/estimators.png"
+CONSISTENCY_CSV = "consistency.csv"
+CONSISTENCY_FIGURE = "figures/consistency.png"
 
 
 class RealismStudy:
@@ -29,7 +31,10 @@ class RealismStudy:
                Output(REALISM_CSV, "success and stop errors per profile, localizer, controller, de-skew"),
                Output(ESTIMATORS_CSV, "what each estimator buys over raw GR, per profile variant, prior-free and "
                                       "with the prior"),
-               Output(ESTIMATORS_FIGURE, "the estimator comparison in one figure"))
+               Output(ESTIMATORS_FIGURE, "the estimator comparison in one figure"),
+               Output(CONSISTENCY_CSV, "GR's per-scan NEES per profile variant, prior arm and evidence, against "
+                                       "its 95 % band"),
+               Output(CONSISTENCY_FIGURE, "GR's covariance consistency per realism effect in one figure"))
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         add_repetitions(parser)
@@ -69,6 +74,7 @@ class RealismStudy:
 
         from experiments.runner.files import write_atomic
         from experiments.runner.outputs import TRIALS_CSV
+        from experiments.studies.consistency import consistency_table, plot_consistency
         from experiments.studies.estimators import estimator_table, plot_estimators
         from experiments.studies.parts import summarize_parts
         from experiments.studies.realism import plot_realism, realism_table, split_variants
@@ -84,6 +90,9 @@ class RealismStudy:
             estimators = estimator_table(saved)
             write_atomic(out / ESTIMATORS_CSV, estimators.to_csv(index=False, float_format="%.6g"))
             plot_estimators(estimators, out / ESTIMATORS_FIGURE)
+            consistency = consistency_table(saved)
+            write_atomic(out / CONSISTENCY_CSV, consistency.to_csv(index=False, float_format="%.6g"))
+            plot_consistency(consistency, out / CONSISTENCY_FIGURE)
         return {"table": table.to_dict("records")}
 
     def headline(self, summary: dict) -> str:
@@ -108,7 +117,10 @@ class RealismStudy:
         condition_figures(doc, out / "figures", {}, "", captions={Path(ESTIMATORS_FIGURE).name: (
             "Each estimator against raw GR per profile variant, prior-free (top) and with the prior (bottom): "
             "success with its Wilson 95 % interval, and |x|, |y|, |yaw| at the stop (marker: median; line: up to "
-            "the largest; dashed: the tolerance).")})
+            "the largest; dashed: the tolerance)."), Path(CONSISTENCY_FIGURE).name: (
+            "GR's mean NEES per profile variant for the estimates fixed by the legs and by the far ends, prior-free "
+            "(top) and with the prior (bottom); the bar is the 95 % band an honest covariance's mean falls in, "
+            "the dashed line 3.")})
         doc.table(["profile", "de-skew", "localizer", "controller", "docked / trials", "max |x| mm", "max |y| mm",
                    "max |yaw| deg"],
                   [[r.profile, "yes" if r.deskew else "no", stats.display_name(r.localizer), r.controller,
@@ -117,6 +129,8 @@ class RealismStudy:
                    for r in table.itertuples()])
         if (out / ESTIMATORS_CSV).exists():
             self._estimator_section(doc, out)
+        if (out / CONSISTENCY_CSV).exists():
+            self._consistency_section(doc, out)
         protocol_sections(doc, out, figures=False)
 
     @staticmethod
@@ -144,4 +158,20 @@ class RealismStudy:
                     f"{r.docked}/{r.n} ({r.success_low_pct:.0f}-{r.success_high_pct:.0f} %)",
                     cell(r.median_abs_x_mm, r.max_abs_x_mm, 1), cell(r.median_abs_y_mm, r.max_abs_y_mm, 1),
                     cell(r.median_abs_yaw_deg, r.max_abs_yaw_deg, 2), r.lost_vs_raw]
+                   for r in table.itertuples()])
+
+    @staticmethod
+    def _consistency_section(doc, out: Path) -> None:
+        """GR's covariance against its errors (`experiments.studies.consistency`)."""
+        import pandas as pd
+
+        table = pd.read_csv(out / CONSISTENCY_CSV)
+        doc.h(2, "Whether GR's covariances tell the truth")
+        doc.p("Per profile variant, prior arm and evidence (legs: the legs' front faces fixed the along-rail "
+              "position; far ends: the rails' far ends did): GR's estimates, their mean NEES against the truth at "
+              "their scan (3 when the covariance is honest), the median lag-1 autocorrelation of their along-rail "
+              "error, and the 95 % band of the mean for that many estimates so correlated.")
+        doc.table(["variant", "prior", "evidence", "estimates", "mean NEES", "lag-1 r", "95 % band", "verdict"],
+                  [[r.variant, "yes" if r.prior else "no", r.evidence.replace("_", " "), r.scans,
+                    f"{r.nees_mean:.2f}", f"{r.r1:.2f}", f"{r.band_low:.2f}-{r.band_high:.2f}", r.verdict]
                    for r in table.itertuples()])

@@ -192,7 +192,7 @@ class GRLocalizer:
         lidar = p.lidar or LidarSpec()
         self.refine_config = RefineConfig(p.band, p.mouth_window, p.mouth_search, p.min_leg_points,
                                           p.gap_max * self.cart.rail_length, beam_model(lidar),
-                                          lidar.mount_sigma_xy, lidar.mount_sigma_yaw)
+                                          lidar.mount_sigma_xy, lidar.mount_sigma_yaw, lidar.mixed_pixel_probability)
         self.coarse_refine_config = dataclasses.replace(self.refine_config, band=p.coarse_band * p.band)
         self.score_band = p.coarse_band * p.band if p.refine else p.band  # candidates' inliers at their seeds
         self.prior_config, self.leg_config = prior_configs(self.cart, p)

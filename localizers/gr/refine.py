@@ -128,6 +128,18 @@ grows when there is less to go on: var_v and var_yaw with fewer rail points (1 /
 shorter visible extent (with a common noise sigma, var_yaw = sigma^2 / sum t_k^2, which is
 12 sigma^2 / (n L^2) for n points spread evenly over a length L), var_u with fewer leg points or
 sparser rail ends, and k when the evidence is one-sided.
+
+Mixed pixels behind the far ends (the lidar's ``mixed_pixel_probability`` p > 0,
+`dock_env.sensor_effects`). A beam that meets a rail at its end, or just misses it and meets a
+surface a distance D behind it, can return a point between the two, w D past the end with w
+uniform in (0, 1); such points lie on the rail's line, within the band, and prolong the rail
+(B above moves out by up to D). When GR sees a structure crossing the corridor behind the cart
+(points between the rails, |v| < w/2 - band, beyond the far ends, within ``MIXED_REACH``) D is
+the nearest one's distance behind the estimated end, and a far-end estimate's along variance
+grows by the second moment of one mixed point's offset, p D^2 / 3 (a wall 0.10 m behind the cart
+at p = 0.5: 41 mm). Several rails and units give several chances, whose largest offset sets B,
+so the true offset's distribution has more weight near D: the term is the single-chance one,
+and the estimate itself is left where B puts it.
 """
 
 from __future__ import annotations
@@ -166,6 +178,10 @@ class RefineConfig:
     beams: BeamModel
     mount_sigma_xy: float = 0.0  # m, the lidar's calibration error (`localizers.gr.mount_covariance`)
     mount_sigma_yaw: float = 0.0  # rad
+    mixed_pixel_probability: float = 0.0  # the lidar's (module docstring, "Mixed pixels behind the far ends")
+
+
+MIXED_REACH = 0.5  # m: a structure this far behind the far ends or nearer can mix with them
 
 
 # The kernels' results are named tuples, which compiled code builds and reads by field.
@@ -617,7 +633,8 @@ def _refine(points, x, y, yaw, half, half_l, leg_length, half_width, x_off, y_of
 def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
     """(pin pose, covariance, info) refined from the faithful ``pose``, or None if the rails have no points
     (before or after the rail fit turns the frame). The covariance is the fit's (steps 2-4) plus what
-    the lidar's mount calibration error adds (`localizers.gr.mount_covariance`; zero without one)."""
+    the lidar's mount calibration error adds (`localizers.gr.mount_covariance`; zero without one) and,
+    for a far-end estimate, what mixed pixels with a structure behind the cart can add (module docstring)."""
     r = _refine(np.ascontiguousarray(points, dtype=float), pose.x, pose.y, pose.yaw, cart.rail_gap / 2,
                 cart.rail_length / 2, cart.leg_length, cart.half_width, *cart.goal_offset, cfg.band,
                 cfg.mouth_window, cfg.mouth_search, cfg.min_leg_points, cfg.max_gap, cfg.beams)
@@ -627,6 +644,21 @@ def refine(points: np.ndarray, pose: Pose2D, cart: CartSpec, cfg: RefineConfig):
             "legs": tuple(s for s, used in zip(_SIDES, (r.leg_left, r.leg_right), strict=True) if used),
             "rail_sides": tuple(s for s, used in zip(_SIDES, (r.rail_left, r.rail_right), strict=True) if used),
             "sigma_along": r.sigma_along, "far_end_unseen": r.far_end_unseen}
+    pin = Pose2D(r.x, r.y, r.yaw)
     covariance = r.covariance + mount_covariance(np.array([r.x, r.y]), cfg.beams.mounts, cfg.mount_sigma_xy,
                                                  cfg.mount_sigma_yaw)
-    return Pose2D(r.x, r.y, r.yaw), covariance, info
+    if not r.legs and cfg.mixed_pixel_probability > 0:
+        var = cfg.mixed_pixel_probability * _behind_far_ends(points, pin, cart, cfg.band) ** 2 / 3
+        axis = np.array([math.cos(r.yaw), math.sin(r.yaw)])
+        covariance[:2, :2] += var * np.outer(axis, axis)
+    return pin, covariance, info
+
+
+def _behind_far_ends(points: np.ndarray, pin: Pose2D, cart: CartSpec, band: float) -> float:
+    """D: how far behind the far ends of the cart at ``pin`` the nearest point between its rails lies
+    (within `MIXED_REACH`; 0 when none does)."""
+    centre = _compose(pin.x, pin.y, pin.yaw, -cart.goal_offset[0], -cart.goal_offset[1], 0.0)
+    q = _to_frame(np.ascontiguousarray(points, dtype=float), *centre)
+    end = cart.rail_length / 2
+    behind = (np.abs(q[:, 1]) < cart.rail_gap / 2 - band) & (q[:, 0] > end) & (q[:, 0] <= end + MIXED_REACH)
+    return float(q[behind, 0].min() - end) if behind.any() else 0.0

@@ -12,6 +12,7 @@ from experiments import cli
 from experiments.reporting.report import FIGURE_CAPTIONS
 from experiments.runner.conditions import build_trials
 from experiments.runner.run import run_trials
+from experiments.studies.consistency import consistency_table, nees_band
 from experiments.studies.estimators import estimator_table
 from experiments.studies.realism import (
     DESKEW_PROFILES,
@@ -35,7 +36,7 @@ def test_quick_study_writes_its_files(quick_run):
     for name in ("manifest.json", "trials.csv", "realism.csv", "report.html", "report.md",
                  "figures/realism_success.png", "figures/realism_errors.png", "summary_profile-ideal.json",
                  "summary_profile-paper.json", "summary_profile-paper-deskew.json", "estimators.csv",
-                 "figures/estimators.png"):
+                 "figures/estimators.png", "consistency.csv", "figures/consistency.png"):
         assert (quick_run / name).stat().st_size > 0, name
     assert not (quick_run / "summary.json").exists()  # the paper profile is not the paper condition
     table = pd.read_csv(quick_run / "realism.csv")
@@ -133,3 +134,34 @@ def test_the_estimator_table_averages_the_trials_nees():
     table = estimator_table(pd.DataFrame(rows)).set_index("controller")
     assert math.isnan(table.loc["pid", "nees_mean"])
     assert table.loc["pid+ekf", ["nees_mean", "nees_within_95"]].tolist() == pytest.approx([4.0, 0.9])
+
+
+def test_the_consistency_table_weighs_each_trials_nees_by_its_estimates():
+    def trial(rep, legs, legs_nees, far, far_nees, r1, localizer="gr"):
+        return {"profile": "calibration", "deskew": False, "localizer": localizer, "controller": "pid",
+                "prior": True, "rep": rep, "scan_count_legs": legs, "scan_nees_mean_legs": legs_nees,
+                "scan_along_lag1_legs": r1, "scan_count_far_ends": far, "scan_nees_mean_far_ends": far_nees,
+                "scan_along_lag1_far_ends": float("nan")}
+
+    rows = [trial(0, 30, 2.0, 10, 40.0, 0.5), trial(1, 10, 6.0, 0, float("nan"), 0.7),
+            trial(2, 5, 100.0, 5, 100.0, 0.0, localizer="cl")]  # CL's row is not GR's
+    table = consistency_table(pd.DataFrame(rows)).set_index("evidence")
+    legs, far = table.loc["legs"], table.loc["far_ends"]
+    assert (legs["trials"], legs["scans"]) == (2, 40)
+    assert legs["nees_mean"] == pytest.approx((30 * 2.0 + 10 * 6.0) / 40)  # 3.0
+    assert legs["r1"] == pytest.approx(0.6)  # the median of 0.5 and 0.7
+    # n_eff = 40 (1 - 0.6) / 1.6 = 10 estimates: chi2(30) / 10 at 2.5 % and 97.5 %
+    assert (legs["band_low"], legs["band_high"]) == pytest.approx((16.791 / 10, 46.979 / 10), abs=1e-3)
+    assert legs["verdict"] == "honest"
+    assert (far["scans"], far["verdict"]) == (10, "over-confident")  # 40 against at most ~5.2
+    assert table["variant"].tolist() == ["calibration", "calibration"]
+
+
+def test_the_nees_band_narrows_with_independent_estimates_and_widens_with_correlated_ones():
+    low, high = nees_band(1000, 0.0)
+    assert low < 3 < high and high - low < 0.6
+    wide_low, wide_high = nees_band(1000, 0.9)  # 1000 (0.1 / 1.9) = 53 effective estimates
+    assert wide_low < low and wide_high > high
+    assert nees_band(1000, -0.5) == (low, high)  # anticorrelation earns no credit
+    with pytest.raises(ValueError, match="scan_count_legs"):
+        consistency_table(pd.DataFrame([{"localizer": "gr"}]))
