@@ -58,6 +58,7 @@ ERRORS = (("y_err_mm", "y"), ("x_err_mm", "x"), ("yaw_err_deg", "yaw"))
 REPS_STUDIES = ("paper", "filters", "realism", "sensitivity", "learned")  # the studies with --reps
 # the options a study's stamp names from its manifest's config: (config key, option); lists joined by ','
 CONFIG_FLAGS = {"docking": (("sets", "--sets"), ("methods", "--methods"), ("retries", "--retries"), ("n", "--n")),
+                "learned": (("localizers", "--localizer"), ("sets", "--set")),
                 "realism": (("profiles", "--profiles"), ("localizers", "--localizers"),
                             ("controllers", "--controllers"))}
 
