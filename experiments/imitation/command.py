@@ -17,6 +17,9 @@ _HELP = {
     "dagger_iterations": "DAgger rounds after behaviour cloning (0: behaviour cloning only)",
     "dagger_episodes": "episodes per DAgger round",
     "dagger_beta": "round i executes the expert's command with probability beta**i per step, the policy's otherwise",
+    "check_episodes": "episodes of a last round driven by the final policy alone (labelled, not trained on), to "
+                      "measure it; the saved policy is the round's best measured one (experiments/imitation/dagger.py)",
+    "lr_decay": "the learning rate of DAgger round i is learning_rate * lr_decay**i",
     "bc_epochs": "passes over the data in behaviour cloning",
     "dagger_epochs": "passes over the aggregated data after each DAgger round",
     "batch_size": "minibatch size",

@@ -22,10 +22,12 @@ class ImitateConfig:
     dagger_iterations: int = 3
     dagger_episodes: int = 60
     dagger_beta: float = 0.5
+    check_episodes: int = 50
     bc_epochs: int = 20
     dagger_epochs: int = 10
     batch_size: int = 256
     learning_rate: float = 1e-3
+    lr_decay: float = 0.7
     validation_share: float = 0.1
     deadzone: float = 0.1
     net_arch: tuple[int, ...] = (64, 64)
@@ -43,10 +45,10 @@ class ImitateConfig:
 
         for name in ("demo_episodes", "dagger_episodes", "bc_epochs", "batch_size", "cnn_hidden", "torch_threads"):
             positive_int(name)
-        for name in ("dagger_iterations", "dagger_epochs", "seed"):
+        for name in ("dagger_iterations", "dagger_epochs", "check_episodes", "seed"):
             positive_int(name, 0)
         for name, low, high, open_high in (("dagger_beta", 0.0, 1.0, False), ("validation_share", 0.0, 0.5, True),
-                                           ("deadzone", 0.0, 0.5, True)):
+                                           ("deadzone", 0.0, 0.5, True), ("lr_decay", 0.0, 1.0, False)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
                     or value < low or value > high or (open_high and value == high):

@@ -8,7 +8,15 @@
 3. DAgger (Ross et al., 2011), ``dagger_iterations`` rounds: ``dagger_episodes`` episodes in which
    each step the expert's command is executed with probability beta_i = ``dagger_beta`` ** i and the
    policy's otherwise; the expert labels every visited state; the episodes join the data set (and
-   the Minari dataset) and the policy trains ``dagger_epochs`` more passes on all of it.
+   the Minari dataset) and the policy trains ``dagger_epochs`` more passes on all of it, at the
+   learning rate ``learning_rate`` * ``lr_decay`` ** i.
+4. Selection: each round's episodes measure the policy that drove them (the previous round's);
+   a last round of ``check_episodes`` episodes at beta = 0 measures the final one (its episodes
+   join the dataset, labelled, but are not trained on). The saved policy is the one that docked
+   the largest share of the episodes it drove at beta <= `SELECT_MAX_BETA` (ties: the later; none
+   measured so: the final one). The measuring episodes are training draws (seeds 1000 + ...), not
+   the studies' trials. Without it a run's last policy was a lottery here: the share docked by
+   successive rounds' policies went 34, 86, 57, 29, 88 % (one run, 100 episodes each).
 
 The policy: a stable-baselines3 PPO ``MultiInputPolicy`` with the `controllers.scan_cnn.ScanCNN`
 extractor, saved in the project's policy format (`controllers.policy_io.write_policy`, a JSON with
@@ -28,6 +36,7 @@ as its demonstrations were collected.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import shutil
@@ -44,6 +53,7 @@ from experiments.imitation.config import EXPERT, ImitateConfig
 from experiments.imitation.demos import Episode, demo_specs, run_episode
 
 IMITATE_OUTPUTS = ("model.zip", "model.json", "imitate.json", "datasets")
+SELECT_MAX_BETA = 0.1  # a round measures its policy if the expert drove at most this share of its steps
 
 
 # ------------------------------------------------------------------------------------------ targets
@@ -259,13 +269,31 @@ def imitate(config: ImitateConfig, out: str | Path, *, force: bool = False, prog
 
     train, validation = Data(), Data()
     dataset = None
-    for iteration in range(config.dagger_iterations + 1):
+    snapshots: list[dict] = []  # the policy after each fit, and what its next round measured
+    last_round = config.dagger_iterations + (1 if config.check_episodes else 0)
+    for iteration in range(last_round + 1):
         stage_start = time.perf_counter()
-        beta = 1.0 if iteration == 0 else config.dagger_beta ** iteration
+        checking = iteration > config.dagger_iterations
+        beta = 1.0 if iteration == 0 else 0.0 if checking else config.dagger_beta ** iteration
         actor = None if iteration == 0 else make_actor(model, config.deadzone)
-        new = episodes(config.demo_episodes if iteration == 0 else config.dagger_episodes, iteration, beta, actor)
+        count = (config.demo_episodes if iteration == 0 else config.check_episodes if checking
+                 else config.dagger_episodes)
+        new = episodes(count, iteration, beta, actor)
         if not new:
             raise ValueError(f"ImitateConfig.sets {config.sets}: no episode with the default lidar was collected")
+        if snapshots:
+            snapshots[-1].update(measured_beta=beta, measured_success=float(np.mean([e.success for e in new])))
+        if checking:
+            dataset = write_dataset(out / "datasets", config.dataset_id, new, description, dataset)
+            stages.append({"iteration": iteration, "beta": beta, "episodes": len(new), "check": True,
+                           "steps": int(sum(e.steps for e in new)), "epochs": [],
+                           "episode_success_rate": float(np.mean([e.success for e in new])),
+                           "train_transitions": len(train), "collect_s": time.perf_counter() - stage_start})
+            log(f"check: {len(new)} episodes driven by the final policy, "
+                f"{100 * stages[-1]['episode_success_rate']:.0f} % docked")
+            break
+        for group in optimizer.param_groups:
+            group["lr"] = config.learning_rate * config.lr_decay ** iteration
         every = max(round(1 / config.validation_share), 2) if config.validation_share > 0 else 0
         for k, episode in enumerate(new):  # every `every`-th episode is held out
             held_out = every > 0 and len(new) > 1 and (k + 1) % every == 0
@@ -285,6 +313,7 @@ def imitate(config: ImitateConfig, out: str | Path, *, force: bool = False, prog
                                  "epochs": history, "collect_s": collect_s,
                                  "fit_s": time.perf_counter() - stage_start - collect_s}
         stages.append(stage)
+        snapshots.append({"after_iteration": iteration, "state": copy.deepcopy(model.policy.state_dict())})
         last = history[-1] if history else {}
         log(f"{'BC' if iteration == 0 else f'DAgger {iteration}'}: {len(new)} episodes "
             f"({stage['steps']} steps, executed {'expert' if iteration == 0 else f'beta={beta:.3f}'}, "
@@ -293,6 +322,15 @@ def imitate(config: ImitateConfig, out: str | Path, *, force: bool = False, prog
             f"held out {last.get('validation_loss', float('nan')):.4f}; "
             f"{stage['collect_s']:.0f} s collecting, {stage['fit_s']:.0f} s fitting")
     assert dataset is not None
+    measured = [s for s in snapshots if s.get("measured_beta", 1.0) <= SELECT_MAX_BETA]
+    chosen = max(measured, key=lambda s: (s["measured_success"], s["after_iteration"])) if measured else snapshots[-1]
+    model.policy.load_state_dict(chosen["state"])
+    record["selection"] = {"chosen_after_iteration": chosen["after_iteration"], "max_beta": SELECT_MAX_BETA,
+                           "measured": [{k: v for k, v in s.items() if k != "state"} for s in snapshots]}
+    after = chosen["after_iteration"]
+    log(f"saved the policy after {'BC' if after == 0 else f'DAgger {after}'}"
+        + (f" ({100 * chosen['measured_success']:.0f} % docked at beta {chosen['measured_beta']:.3f})"
+           if "measured_success" in chosen else ""))
     wall = time.perf_counter() - started
     transitions = int(dataset.total_steps)
     size = sum(p.stat().st_size for p in (out / "datasets").rglob("*") if p.is_file())
@@ -301,10 +339,11 @@ def imitate(config: ImitateConfig, out: str | Path, *, force: bool = False, prog
                                              "bytes": size},
                   gradient_steps=int(sum(math.ceil(s["train_transitions"] / config.batch_size) * len(s["epochs"])
                                          for s in stages)))
+    env_steps = int(sum(s["steps"] for s in stages))  # the expert's and the learner's, collecting
     policy = {**policy_record(config, command),
-              "training": {"wall_time_s": wall, "dataset_transitions": transitions, "dataset_bytes": size,
-                           "env_steps": int(sum(s["steps"] for s in stages)),
-                           "gradient_steps": record["gradient_steps"]}}
+              "training": {"command": command, "timesteps": env_steps, "wall_time_s": wall,
+                           "steps_per_s": env_steps / wall, "dataset_transitions": transitions,
+                           "dataset_bytes": size, "gradient_steps": record["gradient_steps"]}}
     write_policy(out / "model", model, policy)
     if export:
         write_policy(Path(export), model, policy)

@@ -145,10 +145,15 @@ def test_a_tiny_run_saves_a_policy_that_controllers_make_loads(tmp_path):
     pytest.importorskip("minari")
     from experiments.imitation.dagger import imitate, read_record
 
-    config = ImitateConfig(sets=("paper",), demo_episodes=3, dagger_iterations=1, dagger_episodes=1, bc_epochs=2,
-                           dagger_epochs=1, net_arch=(16,), validation_share=0.0)
+    config = ImitateConfig(sets=("paper",), demo_episodes=3, dagger_iterations=1, dagger_episodes=1, check_episodes=1,
+                           bc_epochs=2, dagger_epochs=1, net_arch=(16,), validation_share=0.0)
     record = imitate(config, tmp_path, progress=False, log=lambda _: None)
-    assert record["dataset"]["episodes"] == 4 and read_record(tmp_path)["dataset"] == record["dataset"]
+    # 3 demonstrations, 1 DAgger episode, 1 check episode; the check round trains nothing
+    assert record["dataset"]["episodes"] == 5 and read_record(tmp_path)["dataset"] == record["dataset"]
+    assert [s["iteration"] for s in record["stages"]] == [0, 1, 2] and record["stages"][2]["epochs"] == []
+    measured = record["selection"]["measured"]
+    assert [m["after_iteration"] for m in measured] == [0, 1] and measured[1]["measured_beta"] == 0.0
+    assert record["selection"]["chosen_after_iteration"] == 1  # the only policy measured at beta <= 0.1
     assert (tmp_path / "model.zip").stat().st_size < 1_000_000
     controller = controllers.make("ppo", path=tmp_path / "model.zip")
     assert type(controller).__name__ == "ScanPolicyController"
@@ -163,7 +168,8 @@ def test_a_tiny_run_saves_a_policy_that_controllers_make_loads(tmp_path):
 
 @pytest.mark.parametrize(("field", "value"), [
     ("demo_episodes", 0), ("dagger_iterations", -1), ("dagger_beta", 1.5), ("validation_share", 0.5),
-    ("deadzone", float("nan")), ("learning_rate", 0.0), ("net_arch", ()), ("cnn_channels", (8, 0)),
+    ("deadzone", float("nan")), ("learning_rate", 0.0), ("lr_decay", 1.5),
+    ("check_episodes", -1), ("net_arch", ()), ("cnn_channels", (8, 0)),
     ("sets", ("paper", "nope")), ("dataset_id", "no-version"), ("batch_size", True),
 ])
 def test_bad_config_values_raise_value_error_naming_the_field(field, value):
@@ -179,3 +185,22 @@ def test_the_command_reports_bad_input_in_one_line(tmp_path, capsys):
     (tmp_path / "imitate.json").write_text("{}")
     assert main(["imitate", "--out", str(tmp_path), "--demo-episodes", "1", "--no-progress"]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_behaviour_cloning_and_one_dagger_round_dock_most_paper_trials(tmp_path):
+    """Training length (about 3 min here): 40 expert episodes of the paper set, one DAgger round; the
+    policy then docks at least 8 of the 12 SC and SW paper trials (the shipped-size run: docs/training.md)."""
+    pytest.importorskip("minari")
+    from dataclasses import replace
+
+    from experiments.imitation.dagger import imitate
+    from experiments.runner.trial import run_one
+
+    config = ImitateConfig(sets=("paper",), demo_episodes=40, dagger_iterations=1, dagger_episodes=20,
+                           check_episodes=10, bc_epochs=15, dagger_epochs=8)
+    record = imitate(config, tmp_path, progress=False, log=lambda _: None)
+    assert record["stages"][0]["epochs"][-1]["train_loss"] < 0.3 * record["stages"][0]["epochs"][0]["train_loss"]
+    specs = build_trials(localizers=("gr",), controllers_=("ppo",), scenarios=("SC", "SW"), reps=2, base_seed=0)
+    docked = [run_one(replace(s, controller_path=str(tmp_path / "model.zip")))["row"]["success"] for s in specs]
+    assert sum(docked) >= 8, docked
