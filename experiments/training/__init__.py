@@ -2,7 +2,8 @@
 `config` (TrainConfig), `curriculum` (CurriculumEnv), `build` (envs, model, callbacks), `run`
 (train, save_policy), `throughput` and `cli`; ``cartdock train --tune`` (Ray Tune sweeps): `tune_space`
 (the search space file), `tune_trial` (one trial, reporting to Tune), `tune_sweep` (the Tuner,
-restore, the best policy and the trial table) and `tune_cli`.
+restore, the best policy and the trial table) and `tune_cli`; `zoo`: the RL Baselines3 Zoo's env
+wrapper for the hyperparameter files ``zoo_ppo*.yml`` beside it, and the export of a Zoo run.
 
     cartdock train --algo ppo --timesteps 1000000 --out results/train/ppo [--export controllers/policies/ppo_cartdock]
 
