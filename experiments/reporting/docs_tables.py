@@ -24,6 +24,10 @@ filters            filters.csv             per condition, localizer and belief: 
                                            |x|, sd of y and yaw at the stop, estimate jitter
 realism            realism.csv             docked per profile (rows) and localizer (columns),
                                            one count per belief
+realism-estimators estimators.csv          per profile variant, prior arm and estimator: docked,
+                                           median / max |x|, |y|, |yaw|, lost vs raw, NEES, NIS
+realism-           consistency.csv         GR's mean NEES per profile variant, prior arm and
+consistency                                evidence, against its 95 % band
 sensitivity        sensitivity.csv         docked per setting and method, GR's max |x|
 sweep              envelope.json           per method: success, cells >= 95 %, the docking
                                            region, success per start distance

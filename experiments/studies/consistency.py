@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import FuncFormatter, NullFormatter
 from scipy.stats import chi2
 
 from dock_env.realism import PROFILES
@@ -102,6 +103,10 @@ def plot_consistency(table: pd.DataFrame, out_path: str | os.PathLike[str]) -> P
             ax.plot(xs, nees, "o", ms=4, color=f"C{k}", label=evidence.replace("_", " "))
         ax.axhline(3.0, color="0.4", ls="--", lw=0.8)
         ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        ax.set_yticks([2, 3, 5, 10, 20, 50])
+        ax.set_ylim(2, max(50.0, float(table["nees_mean"].max()) * 1.5))
         ax.set_ylabel(("with the prior" if prior else "prior-free") + "\nmean NEES of GR", fontsize=8)
         ax.set_xticks(x0, variants, rotation=30, ha="right", fontsize=7)
         ax.tick_params(axis="y", labelsize=7)
