@@ -34,7 +34,8 @@ sweep              envelope.json           per method: success, cells >= 95 %, t
 robustness         robustness.json         success per family and method, pooled success with
                                            its Wilson interval, median / p95 |x|
 learned,           learned.json            per set and controller: success with its Wilson
-learned-scan                               interval, spread, time to stop, collisions
+learned-scan,                              interval, spread, time to stop, collisions
+learned-robustness
 docking            docking.json            per set, method and retry setting: success with its
                                            Wilson interval, attempts, retry cost, failures
 bench              bench.json              env steps/s and localizer ms per scan beside the
@@ -313,7 +314,8 @@ TABLES: dict[str, Callable[[Path], list[str]]] = {
     "realism": realism_table, "realism-estimators": realism_estimators_table,
     "realism-consistency": realism_consistency_table, "sensitivity": sensitivity_table,
     "sweep": sweep_table,
-    "robustness": robustness_table, "learned": learned_table, "learned-scan": learned_table, "bench": bench_table,
+    "robustness": robustness_table, "learned": learned_table, "learned-scan": learned_table,
+    "learned-robustness": learned_table, "bench": bench_table,
     "docking": docking_table,
 }
 
