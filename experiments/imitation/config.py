@@ -15,24 +15,25 @@ DEFAULT_DATASET_ID = "cartdock/gr-pid/scan-v0"
 
 @dataclass(frozen=True)
 class ImitateConfig:
-    """One imitation run; every field is a ``cartdock imitate`` option (``--demo-episodes`` ...)."""
+    """One imitation run; every field is a ``cartdock imitate`` option (``--demo-episodes`` ...). The
+    defaults are the run measured in docs/training.md (7.5 min here, 62,342 transitions)."""
 
     sets: tuple[str, ...] = DEMO_SETS
-    demo_episodes: int = 120
-    dagger_iterations: int = 3
-    dagger_episodes: int = 60
-    dagger_beta: float = 0.5
-    check_episodes: int = 50
-    bc_epochs: int = 20
-    dagger_epochs: int = 10
+    demo_episodes: int = 220
+    dagger_iterations: int = 6
+    dagger_episodes: int = 100
+    dagger_beta: float = 0.3
+    check_episodes: int = 60
+    bc_epochs: int = 15
+    dagger_epochs: int = 6
     batch_size: int = 256
     learning_rate: float = 1e-3
     lr_decay: float = 0.7
     validation_share: float = 0.1
     deadzone: float = 0.1
-    net_arch: tuple[int, ...] = (64, 64)
+    net_arch: tuple[int, ...] = (128, 128)
     cnn_channels: tuple[int, ...] = (8, 16, 16, 8)
-    cnn_hidden: int = 64
+    cnn_hidden: int = 128
     seed: int = 0
     torch_threads: int = 1
     dataset_id: str = DEFAULT_DATASET_ID

@@ -84,7 +84,7 @@ def test_deadzone_preimage_is_mapped_back_to_the_command():
 
 def test_behaviour_cloning_drives_the_loss_down_and_reproduces_held_out_expert_actions(expert_episodes):
     torch.manual_seed(0)
-    config = ImitateConfig(net_arch=(32, 32), learning_rate=2e-3, batch_size=64)
+    config = ImitateConfig(net_arch=(32, 32), cnn_hidden=64, learning_rate=2e-3, batch_size=64)
     model = build_model(config)
     train, held_out = Data(), Data()
     for episode in expert_episodes[:3]:
@@ -146,7 +146,7 @@ def test_a_tiny_run_saves_a_policy_that_controllers_make_loads(tmp_path):
     from experiments.imitation.dagger import imitate, read_record
 
     config = ImitateConfig(sets=("paper",), demo_episodes=3, dagger_iterations=1, dagger_episodes=1, check_episodes=1,
-                           bc_epochs=2, dagger_epochs=1, net_arch=(16,), validation_share=0.0)
+                           bc_epochs=2, dagger_epochs=1, net_arch=(16,), cnn_hidden=16, validation_share=0.0)
     record = imitate(config, tmp_path, progress=False, log=lambda _: None)
     # 3 demonstrations, 1 DAgger episode, 1 check episode; the check round trains nothing
     assert record["dataset"]["episodes"] == 5 and read_record(tmp_path)["dataset"] == record["dataset"]
