@@ -31,8 +31,10 @@ Minari layout (`write_dataset`, arrow storage): one Minari episode per CartDock 
 | infos["iteration"]            | (T + 1,)     | 0: expert demonstrations; i >= 1: DAgger iteration i      |
 | infos["seed"]                 | (T + 1,)     | the episode's env seed                                    |
 
-The env spec is not recorded (``env_spec`` None): the episodes mix scenarios and env settings,
-which ``infos`` and the dataset's description name; re-create an env with
+Minari writes the dataset's files itself, not atomically: a run stopped while writing leaves a
+partial dataset (``cartdock imitate --force`` starts over). The env spec is not recorded
+(``env_spec`` None): the episodes mix scenarios and env settings, which ``infos`` and the
+dataset's description name; re-create an env with
 `experiments.runner.conditions.make_env` of the trial, not with ``recover_environment``.
 """
 
