@@ -28,7 +28,8 @@ Minari layout (`write_dataset`, arrow storage): one Minari episode per CartDock 
 | rewards, terminations, truncations | (T,)    | the env's                                                 |
 | infos["expert_action"]        | (T + 1, 2)   | the expert's command for observation t (the label)        |
 | infos["expert_observation"]   | (T + 1, 7)   | the env's estimate vector the expert read at t            |
-| infos["iteration"]            | (T + 1,)     | 0: expert demonstrations; i >= 1: DAgger iteration i      |
+| infos["iteration"]            | (T + 1,)     | 0: demonstrations; i >= 1: DAgger round i (the last: the  |
+|                               |              | check round, `experiments.imitation.dagger`)              |
 | infos["seed"]                 | (T + 1,)     | the episode's env seed                                    |
 
 Minari writes the dataset's files itself, not atomically: a run stopped while writing leaves a
