@@ -16,11 +16,11 @@ DEFAULT_DATASET_ID = "cartdock/gr-pid/scan-v0"
 @dataclass(frozen=True)
 class ImitateConfig:
     """One imitation run; every field is a ``cartdock imitate`` option (``--demo-episodes`` ...). The
-    defaults are the run measured in docs/training.md (7.5 min here, 62,342 transitions)."""
+    defaults are the run measured in docs/training.md (13.6 min here, 106,795 transitions)."""
 
     sets: tuple[str, ...] = DEMO_SETS
     demo_episodes: int = 220
-    dagger_iterations: int = 6
+    dagger_iterations: int = 12
     dagger_episodes: int = 100
     dagger_beta: float = 0.3
     check_episodes: int = 60
@@ -28,7 +28,7 @@ class ImitateConfig:
     dagger_epochs: int = 6
     batch_size: int = 256
     learning_rate: float = 1e-3
-    lr_decay: float = 0.7
+    lr_decay: float = 0.85
     validation_share: float = 0.1
     deadzone: float = 0.1
     net_arch: tuple[int, ...] = (128, 128)
