@@ -188,17 +188,17 @@ def test_the_command_reports_bad_input_in_one_line(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_behaviour_cloning_and_one_dagger_round_dock_most_paper_trials(tmp_path):
-    """Training length (about 3 min here): 40 expert episodes of the paper set, one DAgger round; the
-    policy then docks at least 8 of the 12 SC and SW paper trials (the shipped-size run: docs/training.md)."""
+def test_behaviour_cloning_and_three_dagger_rounds_dock_most_paper_trials(tmp_path):
+    """Training length (about 1 min here): 80 expert episodes of the paper set, three DAgger rounds; the
+    policy then docks at least 8 of the 12 SC and SW paper trials (the full-size run: docs/training.md)."""
     pytest.importorskip("minari")
     from dataclasses import replace
 
     from experiments.imitation.dagger import imitate
     from experiments.runner.trial import run_one
 
-    config = ImitateConfig(sets=("paper",), demo_episodes=40, dagger_iterations=1, dagger_episodes=20,
-                           check_episodes=10, bc_epochs=15, dagger_epochs=8)
+    config = ImitateConfig(sets=("paper",), demo_episodes=80, dagger_iterations=3, dagger_episodes=30,
+                           check_episodes=15, bc_epochs=15, dagger_epochs=6)
     record = imitate(config, tmp_path, progress=False, log=lambda _: None)
     assert record["stages"][0]["epochs"][-1]["train_loss"] < 0.3 * record["stages"][0]["epochs"][0]["train_loss"]
     specs = build_trials(localizers=("gr",), controllers_=("ppo",), scenarios=("SC", "SW"), reps=2, base_seed=0)
