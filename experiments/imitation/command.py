@@ -9,6 +9,7 @@ import sys
 from dataclasses import fields
 
 from experiments.imitation.config import ImitateConfig
+from experiments.studies.base import comma_tuple
 
 _HELP = {
     "sets": "comma-separated trial sets the demonstrations are drawn from (paper, hard, robustness), with seeds "
@@ -35,16 +36,6 @@ _HELP = {
 }
 
 
-def _tuple(kind):
-    def parse(text: str):
-        try:
-            return tuple(kind(t) for t in text.split(",") if t.strip())
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected comma-separated {kind.__name__}s, got {text!r}") from None
-
-    return parse
-
-
 def add_imitate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True,
                         help="output directory: model.zip, model.json (the policy), imitate.json (the training "
@@ -60,7 +51,7 @@ def add_imitate_arguments(parser: argparse.ArgumentParser) -> None:
         flag = "--" + f.name.replace("_", "-")
         if isinstance(default, tuple):
             kind = str if f.name == "sets" else int
-            parser.add_argument(flag, dest=f.name, type=_tuple(kind), default=default, help=_HELP[f.name])
+            parser.add_argument(flag, dest=f.name, type=comma_tuple(kind), default=default, help=_HELP[f.name])
         else:
             parser.add_argument(flag, dest=f.name, type=type(default), default=default, help=_HELP[f.name])
 

@@ -82,6 +82,17 @@ def comma_names(text: str) -> list[str]:
     return [t for t in text.split(",") if t]
 
 
+def comma_tuple(kind):
+    """An argparse type: "1,2,,3" -> (kind("1"), kind("2"), kind("3")), a comma-separated option of ``kind``."""
+    def parse(text: str):
+        try:
+            return tuple(kind(t) for t in text.split(",") if t.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated {kind.__name__}s, got {text!r}") from None
+
+    return parse
+
+
 def add_repetitions(parser: argparse.ArgumentParser) -> None:
     """``--reps`` and ``--quick``, for the studies on the paper's start poses."""
     parser.add_argument("--reps", type=positive_int, default=3, help="repetitions per start pose (paper: 3)")

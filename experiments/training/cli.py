@@ -13,6 +13,7 @@ from controllers.policy_io import ALGOS
 from dock_env.env import OBSERVATION_MODES
 from experiments.runner.files import write_json
 from experiments.runner.provenance import manifest
+from experiments.studies.base import comma_tuple
 from experiments.training.config import FEATURE_NETWORKS, TrainConfig
 from experiments.training.run import train
 from experiments.training.throughput import measure_throughput
@@ -81,16 +82,6 @@ _HELP = {
 }
 
 
-def _tuple_parser(kind):
-    def parse(text: str):
-        try:
-            return tuple(kind(t) for t in text.split(",") if t.strip())
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected comma-separated {kind.__name__}s, got {text!r}") from None
-
-    return parse
-
-
 def _observation_help(env_id: str) -> str:
     """The --obs help, with the length of ``env_id``'s estimate observation read from the env."""
     env = gym.make(env_id, observation="estimate", localizer=None)
@@ -136,7 +127,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
         elif isinstance(default, tuple):
             kind = {"net_arch": int, "cnn_channels": int, "residual": float}.get(f.name, str)
-            parser.add_argument(flag, type=_tuple_parser(kind), **kwargs)
+            parser.add_argument(flag, type=comma_tuple(kind), **kwargs)
         else:  # a None default: eval_freq, an int
             parser.add_argument(flag, type=int if default is None else type(default), **kwargs)
     add_tune_arguments(parser)
