@@ -35,7 +35,8 @@ robustness         robustness.json         success per family and method, pooled
                                            its Wilson interval, median / p95 |x|
 learned,           learned.json            per set and controller: success with its Wilson
 learned-scan,                              interval, spread, time to stop, collisions
-learned-robustness
+learned-robustness,
+learned-imitation
 docking            docking.json            per set, method and retry setting: success with its
                                            Wilson interval, attempts, retry cost, failures
 bench              bench.json              env steps/s and localizer ms per scan beside the
@@ -315,7 +316,7 @@ TABLES: dict[str, Callable[[Path], list[str]]] = {
     "realism-consistency": realism_consistency_table, "sensitivity": sensitivity_table,
     "sweep": sweep_table,
     "robustness": robustness_table, "learned": learned_table, "learned-scan": learned_table,
-    "learned-robustness": learned_table, "bench": bench_table,
+    "learned-robustness": learned_table, "learned-imitation": learned_table, "bench": bench_table,
     "docking": docking_table,
 }
 

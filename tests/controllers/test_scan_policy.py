@@ -203,3 +203,22 @@ def test_cartdock_learned_runs_a_scan_policy_on_its_scan_observation(tiny_scan_p
     row = trials.loc[spec.trial_id]
     assert row["steps"] == result.steps and bool(row["success"]) == result.success
     assert row["y_err_mm"] == pytest.approx(result.stop_errors[1] * 1000)
+
+
+def test_the_shipped_imitation_policy_loads_docks_a_paper_trial_and_says_how_it_was_trained():
+    import json
+
+    from controllers.policy_io import POLICY_DIR
+
+    path = POLICY_DIR / "scan_imitation.zip"
+    assert path.stat().st_size < 1_000_000  # the limit for a shipped policy
+    policy = controllers.make("ppo", path=path)
+    assert isinstance(policy, ScanPolicyController)
+    env = gym.make(dock_env.ENV_ID, scenario="SW", localizer="gr", prior=True)
+    result = controllers.run_trial(env, policy, seed=5, start_offset=(0.05, math.radians(10)))
+    env.close()
+    assert result.success, result.stop_errors
+    assert max(abs(result.stop_errors[0]), abs(result.stop_errors[1])) < 0.035  # the paper's tolerance
+    record = json.loads((POLICY_DIR / "scan_imitation.training.json").read_text())
+    assert record["expert"] == "gr/pid" and record["dataset"]["transitions"] > 100_000
+    assert record["wall_time_s"] <= 3600  # trained in an hour or less on this machine
