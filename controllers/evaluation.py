@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dock_env.geometry import Pose2D
+from dock_env.geometry import Pose2D, inverse
 from dock_env.localization_stage import localization_stage
 
 _NAN_POSE = (np.nan, np.nan, np.nan)
@@ -63,7 +63,7 @@ class TrialResult:
         """The true pose of C in R at sim times ``stamps`` (NaN rows for NaN stamps): R's pose in C
         (the inverse of ``truth_cart``) linearly interpolated between observations, then inverted
         (exact for straight steps; a step turning by dyaw errs by about step length x dyaw / 8)."""
-        robot = np.array([_inverse(row) for row in self.truth_cart])
+        robot = np.array([_row(inverse(Pose2D(*row))) for row in self.truth_cart])
         robot[:, 2] = np.unwrap(robot[:, 2])
         stamps = np.asarray(stamps, dtype=float)
         out = np.full((len(stamps), 3), np.nan)
@@ -71,7 +71,7 @@ class TrialResult:
         if not finite.any():
             return out
         at = np.column_stack([np.interp(stamps[finite], self.times, robot[:, i]) for i in range(3)])
-        out[finite] = [_inverse(row) for row in at]
+        out[finite] = [_row(inverse(Pose2D(*row))) for row in at]
         return out
 
     @property
@@ -109,13 +109,6 @@ def _quadratic_forms(errors: np.ndarray, covariances: np.ndarray) -> np.ndarray:
     for k in np.flatnonzero(np.isfinite(errors).all(axis=1) & np.isfinite(covariances).all(axis=(1, 2))):
         out[k] = float(errors[k] @ np.linalg.solve(covariances[k], errors[k]))
     return out
-
-
-def _inverse(pose) -> tuple[float, float, float]:
-    """The inverse of the rigid motion (x, y, yaw)."""
-    x, y, yaw = pose
-    c, s = np.cos(yaw), np.sin(yaw)
-    return (-(c * x + s * y), s * x - c * y, -yaw)
 
 
 def _pose_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:

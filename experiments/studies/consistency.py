@@ -29,15 +29,11 @@ import pandas as pd
 from matplotlib.ticker import FuncFormatter, NullFormatter
 from scipy.stats import chi2
 
-from dock_env.realism import PROFILES
 from experiments.reporting.figures import PAGE_WIDTH_IN, new_figure, save_figure
+from experiments.studies.estimators import variant_key, variant_names
 
 EVIDENCE = ("legs", "far_ends")
 COLUMNS = ["variant", "prior", "evidence", "trials", "scans", "nees_mean", "r1", "band_low", "band_high", "verdict"]
-
-
-def _variant_names(trials: pd.DataFrame) -> pd.Series:
-    return trials["profile"].astype(str).where(~trials["deskew"].astype(bool), trials["profile"] + "-deskew")
 
 
 def nees_band(scans: float, r1: float) -> tuple[float, float]:
@@ -59,7 +55,7 @@ def consistency_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFra
     rows = trials[trials["localizer"] == localizer]
     if rows.empty:
         raise ValueError(f"no {localizer!r} trials to check the covariances of")
-    rows = rows.assign(variant=_variant_names(rows), prior=rows["prior"].astype(bool))
+    rows = rows.assign(variant=variant_names(rows), prior=rows["prior"].astype(bool))
     out = []
     for (variant, prior), group in rows.groupby(["variant", "prior"], sort=False):
         for evidence in EVIDENCE:
@@ -75,8 +71,7 @@ def consistency_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFra
             verdict = "honest" if low <= nees <= high else "over-confident" if nees > high else "conservative"
             out.append([variant, prior, evidence, int(has.sum()), int(scans), nees, r1, low, high, verdict])
     table = pd.DataFrame(out, columns=COLUMNS)
-    order = {name: (PROFILES.index(name.removesuffix("-deskew")), name.endswith("-deskew"))
-             for name in set(table["variant"])}
+    order = {name: variant_key(name) for name in set(table["variant"])}
     return (table.assign(_v=table["variant"].map(order), _e=table["evidence"].map(EVIDENCE.index))
             .sort_values(["_v", "prior", "_e"], kind="stable")[COLUMNS].reset_index(drop=True))
 

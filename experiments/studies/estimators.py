@@ -38,8 +38,14 @@ _PANELS = (("median_abs_x_mm", "max_abs_x_mm", "|x| at the stop [mm]", "x_err_mm
            ("median_abs_yaw_deg", "max_abs_yaw_deg", "|yaw| at the stop [deg]", "yaw_err_deg"))
 
 
-def _variant_names(trials: pd.DataFrame) -> pd.Series:
+def variant_names(trials: pd.DataFrame) -> pd.Series:
+    """Each trial's profile variant: its profile, ``-deskew`` appended for de-skewed scans."""
     return trials["profile"].astype(str).where(~trials["deskew"].astype(bool), trials["profile"] + "-deskew")
+
+
+def variant_key(name: str) -> tuple[int, bool]:
+    """A variant's place in `dock_env.realism.PROFILES` order, each de-skewed after its raw scans."""
+    return PROFILES.index(name.removesuffix("-deskew")), name.endswith("-deskew")
 
 
 def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame:
@@ -47,7 +53,7 @@ def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame
     order (each de-skewed after its raw scans), prior-free first, raw GR first and then the estimators
     in the trials' order."""
     gr = trials[trials["localizer"] == localizer].assign(
-        variant=lambda t: _variant_names(t), prior=lambda t: t["prior"].astype(bool))
+        variant=lambda t: variant_names(t), prior=lambda t: t["prior"].astype(bool))
     if gr.empty:
         raise ValueError(f"no {localizer!r} trials to compare estimators on")
     table = outcome_table(gr, KEYS)
@@ -61,8 +67,7 @@ def estimator_table(trials: pd.DataFrame, localizer: str = "gr") -> pd.DataFrame
         nees.append(_mean(mine, "belief_nees_mean"))
         within.append(_mean(mine, "belief_nees_within_95"))
         nis.append(_mean(mine, "belief_nis_mean"))
-    variants = {name: (PROFILES.index(name.removesuffix("-deskew")), name.endswith("-deskew"))
-                for name in set(gr["variant"])}
+    variants = {name: variant_key(name) for name in set(gr["variant"])}
     controllers = {name: k for k, name in enumerate(dict.fromkeys([RAW, *gr["controller"]]))}
     table = table.assign(lost_vs_raw=lost, nees_mean=nees, nees_within_95=within, nis_mean=nis,
                          _v=table["variant"].map(variants), _c=table["controller"].map(controllers))
