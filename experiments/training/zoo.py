@@ -13,13 +13,14 @@ control period is randomised, the period feature). Its keyword arguments are `Tr
 ``cartdock train`` command (``experiments/training/zoo_ppo.yml`` holds the shipped policy's)::
 
     python -m rl_zoo3.train --algo ppo --env CartDock-v2 --gym-packages dock_env \\
-        --conf-file experiments/training/zoo_ppo.yml --seed 2 --eval-freq -1 -f results/zoo
+        --conf-file experiments/training/zoo_ppo.yml --seed 2 --eval-freq -1 --num-threads 1 -f results/zoo
 
-What differs from ``cartdock train`` (assumptions of the reproduction, not of the env): the
-Zoo seeds env k with ``seed + k`` and builds its own logger, checkpoints and evaluation (its
-evaluation env is the training env, randomisation included, unless ``--eval-freq -1`` turns it
-off); the weights are therefore not bit for bit those of a ``cartdock train`` run with the same
-seed, but env, wrappers, normalisation and every PPO hyperparameter are the same.
+What differs from ``cartdock train``: the Zoo builds its own logger, checkpoints and evaluation
+(its evaluation env is the training env, randomisation included, unless ``--eval-freq -1`` turns
+it off). Env, wrappers, normalisation, every PPO hyperparameter and the seeding are the same
+(stable-baselines3 seeds env k with ``seed + k`` and the model with ``seed`` in both): at one torch
+thread a Zoo run of ``zoo_ppo.yml`` gives the weights of the shipped policy's ``cartdock train``
+command with the same seed, bit for bit (docs/training.md, "RL Baselines3 Zoo").
 
 ``python -m experiments.training.zoo RUN_DIR STEM [--conf-file FILE]`` writes a Zoo run (its
 ``CartDock-v2.zip`` and ``CartDock-v2/vecnormalize.pkl``) as ``STEM.zip`` and ``STEM.json``, the
@@ -30,7 +31,7 @@ from __future__ import annotations
 
 import argparse
 import pickle
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -109,6 +110,18 @@ def conf_train_config(hyperparams: dict) -> TrainConfig:
     return train_config(**options)
 
 
+def run_seed(run_dir: str | Path, env_id: str = ZOO_ENV_ID) -> int:
+    """The ``--seed`` of the Zoo run in ``run_dir``, from the ``ENV/args.yml`` it writes (0 when the
+    file is missing); the export records it as the policy's ``train_config.seed``."""
+    import yaml
+
+    args = Path(run_dir) / env_id / "args.yml"
+    if not args.is_file():
+        return 0
+    with open(args, encoding="utf-8") as handle:
+        return int(dict(yaml.load(handle, Loader=yaml.UnsafeLoader)).get("seed") or 0)  # noqa: S506 (its OrderedDict)
+
+
 def export(run_dir: str | Path, stem: str | Path, conf: str | Path = ZOO_CONF, env_id: str = ZOO_ENV_ID) -> Path:
     """Write the Zoo run in ``run_dir`` (``ENV.zip``, ``ENV/vecnormalize.pkl``) as the policy ``STEM``."""
     from stable_baselines3 import PPO
@@ -118,7 +131,7 @@ def export(run_dir: str | Path, stem: str | Path, conf: str | Path = ZOO_CONF, e
     from experiments.training.run import policy_config
 
     run_dir = Path(run_dir)
-    config = conf_train_config(load_conf(conf, env_id))
+    config = replace(conf_train_config(load_conf(conf, env_id)), seed=run_seed(run_dir, env_id))
     model = PPO.load(run_dir / f"{env_id}.zip", device="cpu")
     venv = None
     if config.normalize:

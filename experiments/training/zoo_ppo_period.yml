@@ -2,9 +2,9 @@
 # profiles' latency and harsher worn drives (controllers/policies/README.md, "A policy for the 5 Hz loop";
 # not shipped): the same env, wrappers and PPO settings as its `cartdock train` command.
 #   python -m rl_zoo3.train --algo ppo --env CartDock-v2 --gym-packages dock_env \
-#       --conf-file experiments/training/zoo_ppo_period.yml --seed 2 --eval-freq -1 -f results/zoo
+#       --conf-file experiments/training/zoo_ppo_period.yml --seed 2 --eval-freq -1 --num-threads 1 -f results/zoo
 # The wrapper's keys are TrainConfig fields (experiments/training/config.py); experiments/training/zoo.py
-# says what differs from `cartdock train` (seeding, logging, the Zoo's evaluation).
+# says what differs from `cartdock train` (logging, checkpoints, the Zoo's evaluation).
 CartDock-v2:
   env_wrapper:
     - experiments.training.zoo.CartDockTraining:

@@ -75,3 +75,15 @@ def test_the_zoo_resolves_the_wrapper_by_its_name():
     wrapper = utils.get_wrapper_class(zoo.load_conf())
     env = wrapper(gym.make(zoo.ZOO_ENV_ID))
     assert isinstance(env, zoo.CartDockTraining)
+
+
+def test_the_export_records_the_zoo_runs_seed(tmp_path):
+    from collections import OrderedDict
+
+    import yaml
+
+    assert zoo.run_seed(tmp_path) == 0  # no args.yml
+    (tmp_path / zoo.ZOO_ENV_ID).mkdir()
+    with open(tmp_path / zoo.ZOO_ENV_ID / "args.yml", "w") as handle:  # as rl_zoo3's train writes it
+        yaml.dump(OrderedDict([("algo", "ppo"), ("seed", 2)]), handle)
+    assert zoo.run_seed(tmp_path) == 2
