@@ -42,6 +42,24 @@ def _pid(filter: str | None = None, filter_params: dict | None = None, path=None
 
 cast(ParamsFactory, _pid).params_type = PIDParams  # the keys of parse_params
 
+#: `PIDParams` of "pid_fast": the shipped residual policy's base PID (its JSON's ``residual_base``,
+#: controllers/policies/README.md, where these three were chosen). On the paper protocol it stops in
+#: 5.0 s against PID's 7.8 s, with a lateral sd of 0.10 mm against 0.08 mm.
+FAST_PID = {"v_max": 0.4, "slow_distance": 0.25, "align_distance": 0.8}
+
+
+def _pid_fast(filter: str | None = None, filter_params: dict | None = None, **params) -> PIDDockingController:
+    """PID with `FAST_PID` (keywords override its fields): the drive's top speed, and a shorter slow-down.
+
+    Under sensing where the far ends cannot correct odometry, the error left at the stop is
+    odometry's drift from the mouth to the stop, which grows with the time that takes (white
+    velocity noise: sd sigma_v sqrt(dt T)); a quicker final approach leaves less of it. The realism
+    study measures it beside "pid" (docs/studies/realism.md)."""
+    return _pid(filter=filter, filter_params=filter_params, **{**FAST_PID, **params})
+
+
+cast(ParamsFactory, _pid_fast).params_type = PIDParams
+
 
 def residual_base(path) -> dict:
     """The `PIDParams` fields a saved residual policy (model zip ``path``, its JSON beside it) runs
@@ -77,8 +95,8 @@ def _learned(algo: str) -> ControllerFactory:
     return build
 
 
-CONTROLLERS = Registry("controller", {"pid": _pid, "ppo": _learned("ppo"), "sac": _learned("sac"),
-                                      "graceful": make_graceful},
+CONTROLLERS = Registry("controller", {"pid": _pid, "pid_fast": _pid_fast, "ppo": _learned("ppo"),
+                                      "sac": _learned("sac"), "graceful": make_graceful},
                        given=("filter",))
 names = CONTROLLERS.names
 

@@ -110,6 +110,17 @@ def figure_legend(fig: Figure, handles: Sequence[Any], ncols: int, title: str | 
                       title=title, title_fontsize=9, fontsize=9)
 
 
+def controller_tick(label: str) -> str:
+    """A controller label as a tick or legend entry: PID's belief stage alone ("pid" -> "raw",
+    "pid+ekf" -> "+ekf"), a PID preset's name before it ("pid_fast" -> "fast raw", "pid_fast+ekf" ->
+    "fast +ekf"), any other label as it is."""
+    name, plus, belief = label.partition("+")
+    if name != "pid" and not name.startswith("pid_"):
+        return label
+    stage = plus + belief if plus else "raw"
+    return stage if name == "pid" else f"{name.removeprefix('pid_')} {stage}"
+
+
 def group_offsets(n_bars: int) -> tuple[np.ndarray, float]:
     """Offsets from a group's centre of ``n_bars`` side-by-side bars filling 0.8 of the group, and their width."""
     width = 0.8 / max(1, n_bars)

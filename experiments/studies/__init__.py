@@ -45,7 +45,8 @@ BUILT_IN = {
                      "raw vs EKF/UKF-filtered estimates, paper protocol and a harder set"),
     "realism": _Lazy("experiments.studies.realism_study:RealismStudy",
                      "each sensing and timing effect alone and all together, for GR, the paper's GR and CL with "
-                     "raw, EKF, UKF and scale-UKF beliefs and the graceful law, with and without de-skew"),
+                     "raw, EKF, UKF, scale-UKF and far-end beliefs, a faster PID and the graceful law, with and "
+                     "without de-skew"),
     "sensitivity": _Lazy("experiments.studies.sensitivity.command:SensitivityStudy",
                          "each sensor, geometry and timing assumption alone, then two jointly: where the paper's "
                          "GR/CL numbers hold"),

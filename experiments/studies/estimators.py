@@ -25,7 +25,7 @@ from matplotlib.ticker import FuncFormatter
 
 from dock_env.realism import PROFILES
 from experiments.analysis.outcomes import outcome_table
-from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
+from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, controller_tick, new_figure, save_figure
 
 RAW = "pid"  # the controller on raw GR estimates every estimator is compared with
 KEYS = ["variant", "prior", "controller"]
@@ -107,7 +107,7 @@ def plot_estimators(table: pd.DataFrame, out_path: str | os.PathLike[str]) -> Pa
 
             rate, low, high = values("success_pct"), values("success_low_pct"), values("success_high_pct")
             row[0].errorbar(xs, rate, yerr=[rate - low, high - rate], fmt="o", ms=3, color=colours[k], lw=0.8,
-                            label=ctrl.replace("pid+", "+").replace("pid", "raw"))
+                            label=controller_tick(ctrl))
             for ax, (median, largest, _, _) in zip(row[1:], _PANELS, strict=True):
                 med, top = values(median), values(largest)
                 ax.vlines(xs, med, top, color=colours[k], lw=0.8)

@@ -36,12 +36,13 @@ from matplotlib.colors import LogNorm, Normalize
 
 from dock_env.realism import PROFILES, realism_kwargs
 from experiments.analysis.outcomes import outcome_table
-from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, new_figure, save_figure
+from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, controller_tick, new_figure, save_figure
 from experiments.runner.conditions import build_trials
 from experiments.runner.spec import TrialSpec, check_choices
 
 REALISM_LOCALIZERS = ("gr", "gr_faithful", "cl")
-REALISM_CONTROLLERS = ("pid", "pid+ekf", "pid+ukf", "pid+ukf_scale", "pid+ekf_far_end", "graceful")
+REALISM_CONTROLLERS = ("pid", "pid+ekf", "pid+ukf", "pid+ukf_scale", "pid+ekf_far_end", "pid_fast",
+                       "pid_fast+ekf_far_end", "graceful")
 #: The localizers whose trials run a second time with the navigation prior (GR's estimate takes one).
 PRIOR_LOCALIZERS = ("gr",)
 PRIOR_SUFFIX = "+prior"  # the localizer's name in the realism table for its trials with the prior
@@ -159,7 +160,7 @@ def _heat(ax, grid: np.ndarray, labels: np.ndarray, names: list[str], ctrls: lis
         r, g, b, _ = image.cmap(norm(v)) if np.isfinite(v) else (0.85, 0.85, 0.85, 1.0)
         ax.text(j, i, labels[i, j], ha="center", va="center", fontsize=7,
                 color="black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white")
-    ax.set_xticks(np.arange(len(ctrls)), [c.replace("pid+", "+") for c in ctrls], fontsize=7)
+    ax.set_xticks(np.arange(len(ctrls)), [controller_tick(c) for c in ctrls], fontsize=7)
     ax.set_yticks(np.arange(len(names)), names, fontsize=7)
     ax.tick_params(length=0)
 

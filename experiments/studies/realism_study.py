@@ -26,7 +26,7 @@ CONSISTENCY_FIGURE = "figures/consistency.png"
 class RealismStudy:
     name = "realism"
     summary = ("each sensing and timing effect alone and all together, for GR, the paper's GR and CL with raw, EKF, "
-               "UKF and scale-UKF beliefs and the graceful law, with and without de-skew")
+               "UKF, scale-UKF and far-end beliefs, a faster PID and the graceful law, with and without de-skew")
     outputs = (*PART_OUTPUTS,
                Output(REALISM_CSV, "success and stop errors per profile, localizer, controller, de-skew"),
                Output(ESTIMATORS_CSV, "what each estimator buys over raw GR, per profile variant, prior-free and "
@@ -44,7 +44,7 @@ class RealismStudy:
                             help="comma-separated localizers (default: gr,gr_faithful,cl; gr also with the prior)")
         parser.add_argument("--controllers", type=comma_names, metavar="A,B", default=None,
                             help="comma-separated controller labels (default: pid,pid+ekf,pid+ukf,pid+ukf_scale,"
-                                 "pid+ekf_far_end,graceful)")
+                                 "pid+ekf_far_end,pid_fast,pid_fast+ekf_far_end,graceful)")
 
     def trials(self, options: argparse.Namespace) -> list[TrialSpec]:
         from experiments.studies.realism import realism_trials

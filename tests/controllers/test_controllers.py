@@ -150,3 +150,38 @@ def test_gr_pid_docks_in_every_trial_of_the_paper_protocol(tmp_path):
     assert failed.empty, failed[["trial_id", "final_phase", "x_err_mm", "y_err_mm", "yaw_err_deg"]]
     assert (trials[["x_err_mm", "y_err_mm"]].abs() <= 35).all().all()
     assert (trials["yaw_err_deg"].abs() <= 4).all()
+
+
+def test_pid_fast_is_the_shipped_residual_policys_base_pid_and_takes_overrides():
+    """"pid_fast" runs the PID the shipped residual policy was trained on (its JSON's residual_base, read
+    here directly), keywords overriding it, and a label's filter."""
+    import json
+
+    from controllers.pid import PIDParams
+    from controllers.policy_io import SHIPPED
+
+    recorded = json.loads(SHIPPED["ppo"].with_suffix(".json").read_text())["residual_base"]
+    assert controllers.make("pid_fast").params == PIDParams(**recorded)
+    assert controllers.make("pid_fast", kp=2.0).params == PIDParams(**{**recorded, "kp": 2.0})
+    assert controllers.make_from_label("pid_fast+ekf_far_end").filter_name == "ekf_far_end"
+    with pytest.raises(ValueError, match="v_maxx"):
+        controllers.make("pid_fast", v_maxx=0.5)
+
+
+def test_pid_fast_docks_a_paper_profile_trial_sooner_than_pid_on_the_same_seed():
+    """The same paper-profile trial (de-skewed, with the prior, the far-end filter): the faster PID
+    docks too, and stops at least a second sooner than PID at its defaults (0.4 against 0.3 m/s and a
+    slow-down over 0.25 m instead of 0.4 m)."""
+    from dataclasses import replace
+
+    from experiments.runner.conditions import build_trials, make_env
+
+    times = {}
+    for name in ("pid", "pid_fast"):
+        spec = replace(build_trials(localizers=("gr",), controllers_=(f"{name}+ekf_far_end",), profile="paper",
+                                    deskew=True, scenarios=("SC",), reps=1)[0], prior=True)
+        result = controllers.run_trial(make_env(spec), controllers.make_from_label(spec.controller), seed=spec.seed,
+                                       start_offset=(spec.start_y, spec.start_yaw))
+        assert result.success, name
+        times[name] = result.times[result.steps]
+    assert times["pid_fast"] < times["pid"] - 1.0

@@ -165,3 +165,11 @@ def test_the_nees_band_narrows_with_independent_estimates_and_widens_with_correl
     assert nees_band(1000, -0.5) == (low, high)  # anticorrelation earns no credit
     with pytest.raises(ValueError, match="scan_count_legs"):
         consistency_table(pd.DataFrame([{"localizer": "gr"}]))
+
+
+def test_the_help_names_the_default_controllers(capsys):
+    """`cartdock realism --help` states the default controllers, which are REALISM_CONTROLLERS."""
+    with pytest.raises(SystemExit):
+        cli.main(["realism", "--help"])
+    text = "".join(capsys.readouterr().out.split())  # argparse wraps the list anywhere, inside a name too
+    assert "controllerlabels(default:" + ",".join(REALISM_CONTROLLERS) + ")" in text
