@@ -127,7 +127,7 @@ def test_the_shipped_policy_loads_and_docks_better_than_a_random_policy():
 
 
 def test_bad_arguments_give_clear_errors(tmp_path, tiny_ppo):
-    with pytest.raises(ValueError, match="pid, ppo, sac"):
+    with pytest.raises(ValueError, match="pid, pid_fast, ppo, sac"):
         controllers.make("dqn")
     with pytest.raises(ValueError, match="valid: ppo, sac"):
         policy_io.resolve_policy_path("dqn")

@@ -117,7 +117,7 @@ def test_controller_labels_resolve_with_a_filter(plugin):
         controllers.make("myplug:Missing")
     with pytest.raises(ValueError, match="unknown filter 'kalman'"):
         controllers.parse_label("myplug:make_ctrl+kalman")
-    with pytest.raises(ValueError, match="unknown controller 'mpc' in 'mpc'; valid: pid, ppo, sac"):
+    with pytest.raises(ValueError, match="unknown controller 'mpc' in 'mpc'; valid: pid, pid_fast, ppo, sac"):
         controllers.parse_label("mpc")
 
 
