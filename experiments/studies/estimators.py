@@ -25,7 +25,14 @@ from matplotlib.ticker import FuncFormatter
 
 from dock_env.realism import PROFILES
 from experiments.analysis.outcomes import outcome_table
-from experiments.reporting.figures import PAGE_WIDTH_IN, TOLERANCE, controller_tick, new_figure, save_figure
+from experiments.reporting.figures import (
+    PAGE_WIDTH_IN,
+    TOLERANCE,
+    controller_tick,
+    figure_legend,
+    new_figure,
+    save_figure,
+)
 
 RAW = "pid"  # the controller on raw GR estimates every estimator is compared with
 KEYS = ["variant", "prior", "controller"]
@@ -125,5 +132,6 @@ def plot_estimators(table: pd.DataFrame, out_path: str | os.PathLike[str]) -> Pa
         for ax in row:
             ax.set_xticks(x0, variants, rotation=60, ha="right", fontsize=6)
             ax.tick_params(axis="y", labelsize=6)
-    axes[0][0].legend(fontsize=6, loc="lower left", ncols=2)
+    handles, _ = axes[0][0].get_legend_handles_labels()
+    figure_legend(fig, handles, ncols=len(ctrls))
     return save_figure(fig, out_path)

@@ -367,3 +367,12 @@ def test_scene_frame_has_a_legend_and_a_scale_bar(frame):
     bar_row = image[h - 16, :, :]
     dark = np.flatnonzero((bar_row == COLOURS["text"]).all(axis=1))
     assert dark.max() - dark.min() == pytest.approx(0.5 * view.scale, abs=2)  # the 0.5 m bar, end ticks 2 px wide
+
+
+@pytest.mark.parametrize(("label", "tick"), [("pid", "raw"), ("pid+ekf", "+ekf"), ("pid_fast", "fast raw"),
+                                             ("pid_fast+ekf_far_end", "fast +ekf_far_end"), ("graceful", "graceful"),
+                                             ("ppo+ukf", "ppo+ukf"), ("pkg.mod:Ctrl+ekf", "pkg.mod:Ctrl+ekf")])
+def test_controller_ticks_name_pids_belief_stage_and_preset(label, tick):
+    from experiments.reporting.figures import controller_tick
+
+    assert controller_tick(label) == tick
