@@ -10,8 +10,9 @@ A table in a Markdown page sits between two markers::
 is a stamp naming the command and the git commit that made the folder (from its
 ``manifest.json``, or the ``git_commit`` of the file itself, as in ``bench.json``), then the
 table. Blocks of studies not given are left as they are. ``NAME`` is a key of `TABLES`; its
-results folder is ``results[NAME]`` if given, else ``results[STUDY]`` with ``STUDY`` the part of
-``NAME`` before the first ``-`` (``paper-scenarios`` reads the ``paper`` folder):
+results folder is ``blocks[NAME]`` if given (that block alone), else ``results[NAME]``, else
+``results[STUDY]`` with ``STUDY`` the part of ``NAME`` before the first ``-`` (a study's folder
+fills all its blocks: ``paper-scenarios`` reads the ``paper`` folder):
 
 ================== ======================= =====================================================
 block              files read              table
@@ -370,12 +371,14 @@ def render(name: str, folder: Path) -> str:
     return "\n".join([stamp(folder, study), "", *TABLES[name](Path(folder))]) + "\n"
 
 
-def update_text(text: str, results: dict[str, Path]) -> str:
-    """``text`` with every block whose folder is in ``results`` rewritten."""
+def update_text(text: str, results: dict[str, Path], blocks: dict[str, Path] | None = None) -> str:
+    """``text`` with every block whose folder is in ``blocks`` (by its name) or ``results`` (by its name
+    or its study's) rewritten."""
+    blocks = blocks or {}
 
     def replace(match: re.Match) -> str:
         name = match["name"]
-        folder = results.get(name, results.get(name.split("-")[0]))
+        folder = blocks.get(name, results.get(name, results.get(name.split("-")[0])))
         if folder is None or name not in TABLES:
             return match[0]
         return f"{match['open']}\n{render(name, Path(folder))}{match['close']}"
@@ -383,11 +386,13 @@ def update_text(text: str, results: dict[str, Path]) -> str:
     return MARKER.sub(replace, text)
 
 
-def update_docs(results: dict[str, Path], docs_dir: Path) -> list[Path]:
+def update_docs(results: dict[str, Path], docs_dir: Path, blocks: dict[str, Path] | None = None) -> list[Path]:
     """Rewrite the table blocks of every ``*.md`` under ``docs_dir`` and of the README.md beside it
-    from ``results`` (study or block name -> results folder); returns the files that changed."""
+    from ``results`` (study or block name -> results folder: a study's folder fills all its blocks)
+    and ``blocks`` (block name -> results folder: that block alone); returns the files that changed."""
     docs_dir = Path(docs_dir)
-    unknown = sorted(set(results) - set(TABLES) - {n.split("-")[0] for n in TABLES})
+    blocks = blocks or {}
+    unknown = sorted((set(results) - set(TABLES) - {n.split("-")[0] for n in TABLES}) | (set(blocks) - set(TABLES)))
     if unknown:
         raise ValueError(f"no docs table for {', '.join(unknown)}; valid: {', '.join(TABLES)}")
     pages = sorted(docs_dir.rglob("*.md"))
@@ -397,7 +402,7 @@ def update_docs(results: dict[str, Path], docs_dir: Path) -> list[Path]:
     changed = []
     for page in pages:
         text = page.read_text(encoding="utf-8")
-        new = update_text(text, results)
+        new = update_text(text, results, blocks)
         if new != text:
             tmp = page.with_name(f".{page.name}.tmp")
             tmp.write_text(new, encoding="utf-8")

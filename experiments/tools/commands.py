@@ -179,31 +179,35 @@ class Bench:
 class Docs:
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("results", nargs="+", metavar="[NAME=]DIR",
-                            help="results folders: a study's (its manifest names the study), a bench folder, or "
-                                 "NAME=DIR for a table name of experiments.reporting.docs_tables.TABLES")
+                            help="results folders: a study's (its manifest names the study; it fills every "
+                                 "block of that study), a bench folder, or NAME=DIR for one block of "
+                                 "experiments.reporting.docs_tables.TABLES (that block alone)")
         parser.add_argument("--docs", default="docs", metavar="DIR",
                             help="the documentation folder (the README.md beside it is updated too)")
 
     def run(self, args: argparse.Namespace) -> int:
         from experiments.reporting.docs_tables import update_docs
 
-        changed = update_docs(dict(_named_folder(text) for text in args.results), Path(args.docs))
+        named = [_named_folder(text) for text in args.results]
+        changed = update_docs({name: folder for name, folder, block in named if not block}, Path(args.docs),
+                              blocks={name: folder for name, folder, block in named if block})
         print(f"updated {len(changed)} page(s): {', '.join(str(p) for p in changed) or 'none changed'}")
         return 0
 
 
-def _named_folder(text: str) -> tuple[str, Path]:
-    """``NAME=DIR`` -> (NAME, DIR); ``DIR`` -> (the study its manifest names, or "bench", DIR)."""
+def _named_folder(text: str) -> tuple[str, Path, bool]:
+    """``NAME=DIR`` -> (NAME, DIR, True: one block); ``DIR`` -> (the study its manifest names, or
+    "bench", DIR, False)."""
     import json
 
     from experiments.runner.outputs import MANIFEST_JSON
 
     name, sep, named = text.partition("=")
     if sep:
-        return name, Path(named)
+        return name, Path(named), True
     folder = Path(text)
     if (folder / MANIFEST_JSON).is_file():
-        return json.loads((folder / MANIFEST_JSON).read_text())["study"], folder
+        return json.loads((folder / MANIFEST_JSON).read_text())["study"], folder, False
     if (folder / "bench.json").is_file():
-        return "bench", folder
+        return "bench", folder, False
     raise FileNotFoundError(f"{folder} holds neither {MANIFEST_JSON} nor bench.json: name its table as NAME=DIR")

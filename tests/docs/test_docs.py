@@ -91,6 +91,21 @@ def test_update_docs_fills_marked_blocks_and_stamps_them(tmp_path):
     assert docs_tables.update_docs({"paper": tmp_path / "paper"}, docs) == []  # idempotent
 
 
+def test_a_block_named_alone_fills_that_block_and_not_its_studys_others(tmp_path):
+    """``cartdock docs paper=DIR`` (``blocks``) rewrites the block named paper and leaves
+    paper-scenarios, which a study folder given as ``results`` would fill too."""
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    page = docs / "page.md"
+    page.write_text("<!-- table:paper -->\nold\n<!-- /table:paper -->\n"
+                    "<!-- table:paper-scenarios -->\nkept\n<!-- /table:paper-scenarios -->\n")
+    assert docs_tables.update_docs({}, docs, blocks={"paper": _paper_folder(tmp_path)}) == [page]
+    text = page.read_text()
+    assert "old" not in text and "kept" in text
+    with pytest.raises(ValueError, match="no docs table for paper-nosuch"):
+        docs_tables.update_docs({}, docs, blocks={"paper-nosuch": tmp_path})
+
+
 def test_update_docs_refuses_unknown_studies(tmp_path):
     with pytest.raises(ValueError, match="no docs table for nosuch"):
         docs_tables.update_docs({"nosuch": tmp_path}, tmp_path)
