@@ -5,7 +5,9 @@ The scan-observation cases run the default lidars (instantaneous scans) and the 
 profile (rotating units with per-beam timing and every sensor effect on, `dock_env.lidar_presets`);
 "estimate+gr, prior" is GR given the stage's navigation and tracked prior (``prior=True``).
 The command line's start-up (`cli_startup`) is timed as whole processes, ``cartdock --help`` and an
-argument error beside ``python -c pass``, the interpreter's own start-up in the same run. With the
+argument error beside ``python -c pass``, the interpreter's own start-up in the same run. Each
+shipped policy's ``predict`` (`bench_policies`) is timed at one torch thread beside a fixed
+pure-Python loop timed in the same run. With the
 ``dds`` extra, the live detector's latency (`experiments.ros.latency`: scan arrival to pose
 publication at about 1,600 points) beside the localizer's own time on the same scans."""
 
@@ -110,6 +112,63 @@ def cli_startup(repeats: int) -> dict:
                    "ratio_to_reference": float(np.median(t)) / reference} for name, t in times.items()}
 
 
+#: The shipped policies `bench_policies` times (``NAME.zip`` in `controllers.policy_io.POLICY_DIR`).
+POLICY_FILES = ("ppo_cartdock", "ppo_period", "scan_imitation")
+POLICY_REFERENCE = "python loop, 20,000 multiply-adds (reference)"
+
+
+def _reference_loop() -> int:
+    return sum(i * i for i in range(20_000))
+
+
+def _ms_summary(seconds: list[float]) -> dict:
+    ms = 1000 * np.asarray(seconds)
+    return {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)), "calls": len(ms)}
+
+
+def bench_policies(calls: int = 300, files: tuple[str, ...] = POLICY_FILES) -> dict:
+    """``predict`` wall ms (median, 90th percentile) of each shipped policy at one torch thread over
+    ``calls`` control steps of GR trials with the prior in SC (the env reset when an episode ends),
+    and of `POLICY_REFERENCE`, called once before each ``predict`` in the same loop, so that both see
+    the same load; each median's ratio to the reference's. Torch's thread count is put back."""
+    import torch
+
+    import controllers
+    from controllers.policy_io import POLICY_DIR
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    reference: list[float] = []
+    results: dict = {}
+    try:
+        for name in files:
+            policy = controllers.make("ppo", path=POLICY_DIR / f"{name}.zip")
+            env = gym.make(dock_env.ENV_ID, scenario="SC", localizer="gr", prior=True)
+            env = policy.wrap_env(env) if hasattr(policy, "wrap_env") else env
+            policy.bind(env)
+            obs, _ = env.reset(seed=0)
+            times = []
+            for k in range(calls):
+                start = time.perf_counter()
+                _reference_loop()
+                reference.append(time.perf_counter() - start)
+                start = time.perf_counter()
+                action, _ = policy.predict(obs, deterministic=True)
+                times.append(time.perf_counter() - start)
+                obs, _, terminated, truncated, _ = env.step(action)
+                if terminated or truncated:
+                    obs, _ = env.reset(seed=k + 1)
+            env.close()
+            results[name] = _ms_summary(times)
+    finally:
+        torch.set_num_threads(threads)
+    results[POLICY_REFERENCE] = _ms_summary(reference)
+    base = results[POLICY_REFERENCE]["median_ms"]
+    for value in results.values():
+        value["ratio_to_reference"] = value["median_ms"] / base
+    return results
+
+
 def run_bench(out: str | Path, quick: bool = False) -> dict:
     """Gather env, localizer and start-up benchmarks into ``out/bench.json``."""
     n_steps, repeats = (300, 3) if quick else (2000, 5)
@@ -118,6 +177,7 @@ def run_bench(out: str | Path, quick: bool = False) -> dict:
         from localizers.bench import bench_localizers
 
         results["localizer_ms_per_scan"] = bench_localizers(repeats=20 if quick else 200)
+    results["policy_predict_ms"] = bench_policies(calls=30 if quick else 300)
     if all(importlib.util.find_spec(name) is not None for name in ("cyclonedds", "rosbags")):
         from experiments.ros.latency import bench_detect_latency
 
@@ -142,6 +202,11 @@ def format_bench(results: dict) -> str:
         from localizers.bench import format_table
 
         lines.append(format_table(results["localizer_ms_per_scan"]))
+    if "policy_predict_ms" in results:
+        lines.append("policy predict at one torch thread, ms (median / p90; x the reference loop's median):")
+        for name, value in results["policy_predict_ms"].items():
+            lines.append(f"  {name:<44} {value['median_ms']:>6.2f} / {value['p90_ms']:.2f}"
+                         f"   x{value['ratio_to_reference']:.2f}")
     if "ros_detect_latency" in results:
         from experiments.ros.latency import format_latency
 

@@ -127,3 +127,30 @@ def test_the_residual_pid_runs_on_the_policys_belief_filter(period_policy):
     policy = controllers.make("ppo", path=period_policy, filter="ekf")
     assert policy.residual.pid.filter_name == "ekf"
     assert controllers.make("ppo", path=period_policy).residual.pid.filter_name is None
+
+
+def test_the_shipped_period_policy_binds_at_5_and_10_hz_and_docks_a_paper_profile_trial():
+    """controllers/policies/ppo_period.*: trained across 0.1-0.2 s, it binds at the paper's 5 Hz loop
+    (which the 10 Hz policy refuses), refuses 0.3 s naming the field, and on the EKF belief docks a
+    `paper`-profile trial (de-skewed, with the prior) within the paper's tolerance."""
+    from dataclasses import replace
+
+    from controllers.policy_io import POLICY_DIR
+    from experiments.runner.conditions import build_trials, make_env
+
+    path = POLICY_DIR / "ppo_period.zip"
+    assert path.stat().st_size < 1_000_000
+    policy = controllers.make("ppo", path=path, filter="ekf")
+    assert policy.config["task"]["control_dt_range"] == [0.1, 0.2]
+    assert not policy.config["training"]["git_commit"].endswith("+dirty")  # trained from a committed tree
+    with pytest.raises(ValueError, match=r"TaskSpec\.control_dt"):
+        controllers.make("ppo").bind(gym.make("CartDock-v2", scenario="SC", **realism_kwargs("paper")))
+    with pytest.raises(ValueError, match=r"TaskSpec\.control_dt from 0\.1 to 0\.2 s"):
+        policy.bind(gym.make("CartDock-v2", scenario="SC", task=TaskSpec(control_dt=0.3)))
+    spec = replace(build_trials(localizers=("gr",), controllers_=("ppo+ekf",), profile="paper", deskew=True,
+                                scenarios=("SW",), reps=1)[0], prior=True)
+    env = make_env(spec)
+    assert env.unwrapped.dt == pytest.approx(0.2)
+    result = controllers.run_trial(env, policy, seed=spec.seed, start_offset=(spec.start_y, spec.start_yaw))
+    assert result.success, result.stop_errors
+    assert max(abs(result.stop_errors[0]), abs(result.stop_errors[1])) < 0.035

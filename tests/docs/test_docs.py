@@ -148,3 +148,15 @@ def test_every_cartdock_line_of_the_docs_is_a_valid_command(page, command, monke
         for name in set(LOCALIZERS.names()) - before:
             LOCALIZERS.unregister(name)
         sys.modules.pop("my_localizer", None)
+
+
+def test_the_bench_table_puts_each_policys_predict_beside_the_reference_loop(tmp_path):
+    import json
+
+    bench = {"env_steps_per_s": {"reference": {}},
+             "policy_predict_ms": {"ppo_period": {"median_ms": 0.81, "p90_ms": 1.0, "calls": 300},
+                                   "python loop (reference)": {"median_ms": 0.72, "p90_ms": 0.8, "calls": 600}}}
+    (tmp_path / "bench.json").write_text(json.dumps(bench))
+    lines = docs_tables.TABLES["bench"](tmp_path)
+    assert "| ppo_period predict ms (one torch thread) | 0.81 | python loop 0.72 |" in lines
+    assert not any(line.startswith("| python loop (reference) predict") for line in lines)

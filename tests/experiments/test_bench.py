@@ -37,3 +37,19 @@ def test_the_startup_bench_times_each_command_beside_the_interpreter(monkeypatch
         assert value["min_s"] <= value["median_s"] <= value["max_s"]
     text = bench.format_bench({"env_steps_per_s": {}, "cli_startup": result})
     assert "cartdock --help" in text and "x1.0" in text
+
+
+def test_the_policy_bench_times_predict_beside_the_reference_loop_and_restores_torch_threads():
+    import torch
+
+    from experiments.tools import bench
+
+    threads = torch.get_num_threads()
+    result = bench.bench_policies(calls=5, files=("ppo_period",))
+    assert torch.get_num_threads() == threads
+    assert set(result) == {"ppo_period", bench.POLICY_REFERENCE}
+    for value in result.values():
+        assert value["calls"] == 5 and 0 < value["median_ms"] <= value["p90_ms"]
+        assert value["ratio_to_reference"] == value["median_ms"] / result[bench.POLICY_REFERENCE]["median_ms"]
+    text = bench.format_bench({"env_steps_per_s": {}, "policy_predict_ms": result})
+    assert "ppo_period" in text and "x1.00" in text
