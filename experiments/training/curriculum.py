@@ -173,13 +173,15 @@ class CurriculumEnv(gym.Env):
             scale = self.offset_scale() * (distance / task.start_distance) ** 2
             options["start_offset"] = (float(self._rng.uniform(-1, 1) * self.start_y_max * scale),
                                        float(self._rng.uniform(-1, 1) * self.start_yaw_max * scale))
-        sub_seed = None
-        if self._active not in self._seeded:
-            sub_seed = self._sub_seeds[self._active]
-            if sub_seed is None:
-                sub_seed = int(self._rng.integers(2**31))
-            self._seeded.add(self._active)
-        seed = sub_seed if substeps is None else self._period_seed(self._active, substeps)
+        if substeps is None:  # the scenario's own env: seeded on its first episode, whenever that comes
+            seed = None
+            if self._active not in self._seeded:
+                seed = self._sub_seeds[self._active]
+                if seed is None:
+                    seed = int(self._rng.integers(2**31))
+                self._seeded.add(self._active)
+        else:
+            seed = self._period_seed(self._active, substeps)
         self._current = env
         self.task, self.dt = env.unwrapped.task, env.unwrapped.dt
         if latency is not None:

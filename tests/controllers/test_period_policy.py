@@ -37,6 +37,26 @@ def test_control_periods_are_drawn_in_whole_physics_steps_over_the_range():
         parse_range("episode.latency=-0.1:0.1")
 
 
+def test_a_seeded_run_across_periods_repeats_itself_episode_for_episode():
+    """Two CurriculumEnvs reset with one seed give the same episodes, also when a scenario's first
+    episode runs at another period than the env's own and a later one at its own (then the
+    scenario's env must still get its first-use seed, not start from fresh entropy)."""
+    def episodes(n=12):
+        env = CurriculumEnv(scenarios=("SC",), randomize=parse_ranges(["task.control_dt=0.1:0.2"]))
+        starts = [env.reset(seed=7)[0]] + [env.reset()[0] for _ in range(n - 1)]
+        periods = [round(env.dt, 2)]
+        for _ in range(n - 1):
+            env.reset()
+            periods.append(round(env.dt, 2))
+        env.close()
+        return np.array(starts), periods
+
+    first, periods = episodes()
+    second, _ = episodes()
+    assert 0.1 in periods and len(set(periods)) > 2  # the env's own period and others both occur
+    np.testing.assert_array_equal(first, second)
+
+
 def test_an_episode_at_the_paper_period_runs_10_physics_steps_of_20_ms_and_the_features_carry_it():
     env = CurriculumEnv(("DC",), randomize=parse_ranges(["task.control_dt=0.2:0.2", "episode.latency=0.155:0.155"]))
     wrapped = learned.PolicyAdapterWrapper(env, period=True, residual=(1.0, 0.0))
