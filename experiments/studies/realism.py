@@ -160,7 +160,7 @@ def _heat(ax, grid: np.ndarray, labels: np.ndarray, names: list[str], ctrls: lis
         r, g, b, _ = image.cmap(norm(v)) if np.isfinite(v) else (0.85, 0.85, 0.85, 1.0)
         ax.text(j, i, labels[i, j], ha="center", va="center", fontsize=7,
                 color="black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white")
-    ax.set_xticks(np.arange(len(ctrls)), [controller_tick(c) for c in ctrls], fontsize=7)
+    ax.set_xticks(np.arange(len(ctrls)), [controller_tick(c) for c in ctrls], fontsize=7, rotation=30, ha="right")
     ax.set_yticks(np.arange(len(names)), names, fontsize=7)
     ax.tick_params(length=0)
 
