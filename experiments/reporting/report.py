@@ -68,11 +68,12 @@ FIGURE_CAPTIONS: dict[str, str] = {
     "filters.png": "Raw against EKF- and UKF-filtered estimates per localizer and condition: spread of y_err at "
                    "the stop, jitter of the estimate the controller acted on, and success rate.",
     "realism_success.png": "Success rate per realism profile (rows; -deskew: rotating scans de-skewed by "
-                           "odometry) and belief (columns: raw, EKF, UKF, UKF with the odometry-gain state), one "
-                           "panel per localizer, on the paper protocol.",
+                           "odometry) and controller (columns: PID on raw estimates and on each belief filter, "
+                           "the faster PID, the graceful law, as run), one panel per localizer, on the paper "
+                           "protocol.",
     "realism_errors.png": "Largest |x|, |y| and |yaw| at the stop over the docked trials per realism profile and "
-                          "belief, one column per localizer, on a log colour scale up to the tolerance (grey: no "
-                          "trial docked).",
+                          "controller, one column per localizer, on a log colour scale up to the tolerance (grey: "
+                          "no trial docked).",
 }
 #: Sections of :func:`experiments.analysis.stats.comparison_rows` shown in the headline table; the rest (tests per
 #: scenario and method) come after the figures.

@@ -4,10 +4,11 @@ and what the belief filters and de-skew recover.
 Every profile of `dock_env.realism` (each effect alone, and all together as ``paper``) on the paper
 protocol (4 scenarios x 3 starts x 3 repetitions), for GR, the paper's GR (``gr_faithful``) and CL,
 each with PID on the raw estimates, on the EKF, the UKF, the UKF with the odometry-gain state
-(`controllers.filters`) and the far-end bias EKF (`controllers.far_end_filter`), and with the
-graceful control law. GR's trials run again with the navigation prior (``prior=True``; the table
-names them ``gr+prior``). Profiles whose lidars rotate (`DESKEW_PROFILES`) run with and without
-de-skew; for the others de-skew changes nothing and is not run. Seeds do not depend on the
+(`controllers.filters`) and the far-end bias EKF (`controllers.far_end_filter`), with the faster
+PID (``pid_fast``, raw and with the far-end EKF) and with the graceful control law. GR's trials
+run again with the navigation prior (``prior=True``; the table names them ``gr+prior``). Profiles
+whose lidars rotate (`DESKEW_PROFILES`) run with and without de-skew; for the others de-skew
+changes nothing and is not run. Seeds do not depend on the
 profile, so every profile replays the same scenes, starts and noise draws: the comparison is paired,
 and the ``ideal`` trials are the paper study's trials.
 
