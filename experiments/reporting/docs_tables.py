@@ -302,12 +302,12 @@ def bench_table(folder: Path) -> list[str]:
             ref_text = f"{beside[name]} " + " / ".join(_num(ref[n]["median_ms"], 2) for n in sizes) if ref else ""
             rows.append([f"{name} ms per scan at {' / '.join(sizes)} points",
                          " / ".join(_num(per_size[n]["median_ms"], 2) for n in sizes), ref_text])
-    policies = s.get("policy_predict_ms", {})
-    for reference_name, ref in policies.items():
-        if reference_name.endswith("(reference)"):
-            rows += [[f"{name} predict ms (one torch thread)", _num(v["median_ms"], 2),
-                      f"{reference_name.removesuffix(' (reference)')} {_num(ref['median_ms'], 2)}"]
-                     for name, v in policies.items() if v is not ref]
+    policies = dict(s.get("policy_predict_ms", {}))
+    reference_name = next((name for name in policies if name.endswith(" (reference)")), None)
+    if reference_name is not None:
+        ref_text = f"{reference_name.removesuffix(' (reference)')} {_num(policies.pop(reference_name)['median_ms'], 2)}"
+        rows += [[f"{name} predict ms (one torch thread)", _num(v["median_ms"], 2), ref_text]
+                 for name, v in policies.items()]
     startup = s.get("cli_startup", {})
     reference = startup.get("python -c pass (reference)")
     for name, v in startup.items():
